@@ -1,0 +1,33 @@
+"""rrc_opt: grasp and motion planning for dexterous manipulation with the TriFinger robot.
+
+Conventions: SI units; quaternions (x, y, z, w); joint order finger 0, 120, 240,
+upper, middle, lower joint each.
+"""
+
+import logging
+
+from .errors import InvalidInputError, ModelError, RrcOptError
+from .model.objects import CUBE, CUBOID, ObjectSpec
+from .model.trifinger import TriFinger
+from .task import Goal, Pose, State, evaluate_state, sample_goal, sample_initial_pose, validate_goal
+
+logging.getLogger(__name__).addHandler(logging.NullHandler())
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "TriFinger",
+    "ObjectSpec",
+    "CUBE",
+    "CUBOID",
+    "Pose",
+    "Goal",
+    "State",
+    "sample_goal",
+    "sample_initial_pose",
+    "evaluate_state",
+    "validate_goal",
+    "RrcOptError",
+    "InvalidInputError",
+    "ModelError",
+]

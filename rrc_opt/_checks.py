@@ -1,0 +1,59 @@
+"""Input validation shared by the public functions (internal)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .errors import InvalidInputError
+
+
+def as_array(value, shape: tuple, name: str) -> np.ndarray:
+    """Return ``value`` as a finite float64 array of ``shape``.
+
+    ``shape`` may contain ``-1`` for an axis of any length. Raises
+    :class:`InvalidInputError` naming ``name`` when the shape is wrong or a value
+    is NaN or infinite.
+    """
+    if type(value) is np.ndarray and value.dtype == np.float64:
+        arr = value
+    else:
+        try:
+            arr = np.asarray(value, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise InvalidInputError(f"{name} must be a numeric array of shape {_fmt(shape)}, got {value!r}") from exc
+    if arr.shape != shape and (arr.ndim != len(shape) or any(s != -1 and s != n for s, n in zip(shape, arr.shape))):
+        raise InvalidInputError(f"{name} must have shape {_fmt(shape)}, got shape {arr.shape}")
+    # The sum is finite exactly when every element is (NaN and inf propagate).
+    if not math.isfinite(arr.sum()):
+        raise InvalidInputError(f"{name} must be finite, got {arr.tolist()}")
+    return arr
+
+
+def unit_quaternion(value, name: str, tol: float = 1e-3) -> np.ndarray:
+    """Return ``value`` as a (4,) unit quaternion (x, y, z, w), renormalised.
+
+    Raises :class:`InvalidInputError` when its norm differs from 1 by more than
+    ``tol`` (a zero quaternion included).
+    """
+    q = as_array(value, (4,), name)
+    n = float(np.linalg.norm(q))
+    if abs(n - 1.0) > tol:
+        raise InvalidInputError(f"{name} must be a unit quaternion (x, y, z, w), got {q.tolist()} with norm {n:.6g}")
+    return q / n
+
+
+def positive(value, name: str) -> float:
+    """Return ``value`` as a float, raising :class:`InvalidInputError` unless finite and > 0."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInputError(f"{name} must be a positive number, got {value!r}") from exc
+    if not np.isfinite(v) or v <= 0.0:
+        raise InvalidInputError(f"{name} must be finite and > 0, got {value!r}")
+    return v
+
+
+def _fmt(shape: tuple) -> str:
+    return "(" + ", ".join("n" if s == -1 else str(s) for s in shape) + ("," if len(shape) == 1 else "") + ")"

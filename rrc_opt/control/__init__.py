@@ -1,0 +1,1 @@
+"""Control: motion primitives and the episode loop in MuJoCo."""

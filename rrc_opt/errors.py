@@ -1,0 +1,24 @@
+"""Exceptions raised by rrc_opt.
+
+Every error raised for bad input derives from :class:`RrcOptError` and from the
+matching built-in (``ValueError``), so callers can catch either.
+"""
+
+from __future__ import annotations
+
+__all__ = ["RrcOptError", "InvalidInputError", "ModelError"]
+
+
+class RrcOptError(Exception):
+    """Base class of all rrc_opt errors."""
+
+
+class InvalidInputError(RrcOptError, ValueError):
+    """An argument has the wrong shape, a non-finite value or lies outside its valid range.
+
+    The message names the argument, the bad value and the valid range.
+    """
+
+
+class ModelError(RrcOptError, RuntimeError):
+    """The robot description could not be loaded or does not have the expected structure."""

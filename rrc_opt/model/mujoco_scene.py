@@ -1,0 +1,343 @@
+"""MuJoCo scene of the TriFinger, the object, the floor and the arena wall.
+
+Built at run time from the same URDF as the Pinocchio model
+(:func:`~rrc_opt.model.trifinger.urdf_path`); nothing is copied. What the
+builder adds to the URDF import:
+
+- mesh paths: MuJoCo does not resolve ``package://``; every mesh file is
+  rewritten to its absolute path in :func:`package_dir`, mapped by file name
+  from the URDF's own mesh URIs (the names are unique there, which is checked);
+- one torque motor per finger joint, control range ±0.396 N m, in the
+  project's joint order (``data.ctrl[:9]``);
+- viscous joint damping (the URDF has none);
+- the object: a body with a free joint and a box geom of the object's size,
+  mass and inertia; its geom has contact priority, so its friction is the one
+  used in all its contacts (fingers, floor, wall);
+- the floor, a plane at z = 0;
+- the arena wall. The package's ``high_table_boundary.stl`` is shown as a
+  visual-only mesh (MuJoCo collides with the convex hull of a mesh, and the
+  hull of this ring would fill the arena). Collisions use a ring of
+  :data:`WALL_SEGMENTS` static boxes whose inner faces form a regular polygon
+  of apothem :data:`WALL_RADIUS`, :data:`WALL_HEIGHT` high: the wall's lowest
+  tier, the one the object meets on the floor. The real wall widens above
+  0.04 m (see :class:`~rrc_opt.model.collision.WallProfile`); above the ring
+  nothing stops a fingertip;
+- a site at each fingertip (``tip_0/_120/_240``). MuJoCo fuses the fixed tip
+  link into the lower link, so the site sits on ``finger_lower_link_<n>`` at
+  the tip frame's placement read from the Pinocchio model.
+
+Quaternions: the project uses (x, y, z, w), MuJoCo (w, x, y, z); the only
+conversions are :func:`quat_xyzw_to_wxyz` and :func:`quat_wxyz_to_xyzw`.
+"""
+
+from __future__ import annotations
+
+import logging
+import pathlib
+import re
+
+import mujoco
+import numpy as np
+
+from .._checks import as_array, positive
+from ..errors import InvalidInputError, ModelError
+from ..task import Pose
+from .objects import ObjectSpec, get_object
+from .trifinger import FINGER_NAMES, TORQUE_LIMIT, TriFinger, package_dir, urdf_path
+
+__all__ = [
+    "MujocoScene",
+    "build_scene",
+    "quat_xyzw_to_wxyz",
+    "quat_wxyz_to_xyzw",
+    "JOINT_NAMES",
+    "DEFAULT_JOINT_DAMPING",
+    "WALL_RADIUS",
+    "WALL_HEIGHT",
+    "WALL_SEGMENTS",
+]
+
+logger = logging.getLogger(__name__)
+logger.addHandler(logging.NullHandler())
+
+JOINT_NAMES = tuple(
+    f"finger_{part}_joint_{n}" for n in FINGER_NAMES for part in ("base_to_upper", "upper_to_middle", "middle_to_lower")
+)
+"""The 9 finger joints in the project's order (finger 0, 120, 240; upper, middle, lower)."""
+DEFAULT_JOINT_DAMPING = 0.005
+"""Viscous joint damping [N m s / rad] (a small value for numerical calm, not identified on the robot)."""
+WALL_RADIUS = 0.195
+"""Inner radius [m] (polygon apothem) of the collision ring that stands for the arena wall."""
+WALL_HEIGHT = 0.04
+"""Height [m] of the collision ring."""
+WALL_SEGMENTS = 36
+"""Number of boxes in the collision ring."""
+WALL_THICKNESS = 0.02
+"""Radial thickness [m] of the ring's boxes."""
+_WALL_MESH = "meshes/high_table_boundary.stl"
+_URI = re.compile(r'filename="package://robot_properties_fingers/([^"]+)"')
+
+
+# ------------------------------------------------------------------ quaternions
+def quat_xyzw_to_wxyz(q) -> np.ndarray:
+    """(4,) quaternion (x, y, z, w) -> MuJoCo's (w, x, y, z)."""
+    q = as_array(q, (4,), "q")
+    return np.array([q[3], q[0], q[1], q[2]])
+
+
+def quat_wxyz_to_xyzw(q) -> np.ndarray:
+    """(4,) MuJoCo quaternion (w, x, y, z) -> the project's (x, y, z, w)."""
+    q = as_array(q, (4,), "q")
+    return np.array([q[1], q[2], q[3], q[0]])
+
+
+# ------------------------------------------------------------------ building
+def _mesh_files(urdf_text: str, root: pathlib.Path) -> dict[str, pathlib.Path]:
+    """Map mesh file name -> absolute path, from the URDF's ``package://`` URIs."""
+    files: dict[str, pathlib.Path] = {}
+    for rel in set(_URI.findall(urdf_text)):
+        path = root / rel
+        name = path.name
+        if name in files and files[name] != path:
+            raise ModelError(f"mesh file name {name!r} is not unique in the URDF: {files[name]} and {path}")
+        if not path.is_file():
+            raise ModelError(f"mesh {rel!r} of the URDF not found at {path}")
+        files[name] = path
+    return files
+
+
+def build_scene(
+    obj="cube",
+    *,
+    timestep: float = 0.001,
+    joint_damping: float = DEFAULT_JOINT_DAMPING,
+    friction: float | None = None,
+) -> "MujocoScene":
+    """Build the MuJoCo scene (robot from the URDF, object, floor, wall).
+
+    Args:
+        obj: ``"cube"``, ``"cuboid"`` or an :class:`~rrc_opt.ObjectSpec`.
+        timestep: simulation step [s].
+        joint_damping: viscous damping of each finger joint [N m s / rad], >= 0.
+        friction: sliding friction coefficient of the object's contacts
+            (default: ``obj.friction``).
+
+    Returns:
+        a :class:`MujocoScene`, reset to the default joint configuration with
+        the object resting at the arena centre.
+    """
+    obj = get_object(obj)
+    timestep = positive(timestep, "timestep")
+    joint_damping = float(as_array(joint_damping, (), "joint_damping"))
+    if joint_damping < 0:
+        raise InvalidInputError(f"joint_damping must be >= 0 [N m s/rad], got {joint_damping}")
+    mu = obj.friction if friction is None else positive(friction, "friction")
+
+    root = package_dir()
+    text = urdf_path().read_text(encoding="utf-8")
+    files = _mesh_files(text, root)
+    spec = mujoco.MjSpec.from_string(text)
+    spec.modelname = "trifinger_scene"
+    # The URDF parser already dropped the URDF's visual geoms; keep the visual-only wall mesh added below.
+    spec.compiler.discardvisual = False
+    for mesh in spec.meshes:
+        name = pathlib.PurePosixPath(mesh.file).name
+        if name not in files:
+            raise ModelError(f"mesh {mesh.name!r} ({mesh.file!r}) is not among the URDF's mesh files")
+        mesh.file = str(files[name])
+    spec.option.timestep = timestep
+
+    for name in JOINT_NAMES:
+        joint = spec.joint(name)
+        if joint is None:
+            raise ModelError(f"joint {name!r} not found in {urdf_path()}")
+        joint.limited = mujoco.mjtLimited.mjLIMITED_TRUE
+        joint.damping = [joint_damping, 0.0, 0.0]  # MuJoCo 4: (linear, quadratic, cubic)
+        motor = spec.add_actuator(name=f"motor_{name}", target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        motor.set_to_motor()
+        motor.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        motor.ctrlrange = [-TORQUE_LIMIT[0], TORQUE_LIMIT[0]]
+
+    robot = TriFinger.load()
+    for n, fid in zip(FINGER_NAMES, robot.tip_frame_ids):
+        # The tip frame's placement in its parent joint frame = the lower-link body frame.
+        offset = robot.model.frames[fid].placement.translation
+        spec.body(f"finger_lower_link_{n}").add_site(name=f"tip_{n}", pos=offset.tolist(), size=[0.005, 0, 0])
+
+    world = spec.worldbody
+    world.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[1.0, 1.0, 0.05], rgba=[0.6, 0.6, 0.6, 1])
+    spec.add_mesh(name="arena_wall", file=str(root / _WALL_MESH))
+    world.add_geom(
+        name="arena_wall", type=mujoco.mjtGeom.mjGEOM_MESH, meshname="arena_wall",
+        contype=0, conaffinity=0, rgba=[0.3, 0.3, 0.3, 1],
+    )
+    half_t = WALL_THICKNESS / 2.0
+    # Tangential half length: the inner polygon's edge plus overlap, so neighbours meet without gaps.
+    half_l = (WALL_RADIUS + WALL_THICKNESS) * np.tan(np.pi / WALL_SEGMENTS)
+    for i in range(WALL_SEGMENTS):
+        a = 2.0 * np.pi * i / WALL_SEGMENTS
+        r = WALL_RADIUS + half_t
+        world.add_geom(
+            name=f"wall_{i}", type=mujoco.mjtGeom.mjGEOM_BOX, size=[half_t, half_l, WALL_HEIGHT / 2.0],
+            pos=[r * np.cos(a), r * np.sin(a), WALL_HEIGHT / 2.0], quat=[np.cos(a / 2), 0, 0, np.sin(a / 2)],
+            group=3, rgba=[0.3, 0.3, 0.8, 0.3],
+        )
+
+    body = world.add_body(name="object", pos=[0, 0, obj.min_height])
+    body.add_freejoint(name="object_joint")
+    body.explicitinertial = True
+    body.mass = obj.mass
+    body.inertia = np.diag(obj.inertia).tolist()
+    body.add_geom(
+        name="object", type=mujoco.mjtGeom.mjGEOM_BOX, size=obj.half_size.tolist(),
+        friction=[mu, 0.005, 0.0001], priority=1, rgba=[0.8, 0.2, 0.2, 1],
+    )
+
+    try:
+        model = spec.compile()
+    except ValueError as exc:  # MuJoCo reports compile errors as ValueError
+        raise ModelError(f"MuJoCo could not compile the scene: {exc}") from exc
+    scene = MujocoScene(model, obj)
+    scene.reset(robot.default_q)
+    logger.debug("built MuJoCo scene:\n%s", scene.summary())
+    return scene
+
+
+# ------------------------------------------------------------------ the scene
+class MujocoScene:
+    """A compiled TriFinger scene: model, data and typed accessors.
+
+    Build with :func:`build_scene`. Joint vectors are (9,) in the project's
+    order (:data:`JOINT_NAMES`), torques in N m, positions in m, angles in rad.
+
+    Attributes:
+        model, data: ``mujoco.MjModel`` and ``mujoco.MjData``.
+        obj: the :class:`~rrc_opt.ObjectSpec` in the scene.
+        qpos_adr, qvel_adr: (9,) int addresses of the finger joints in
+            ``data.qpos`` / ``data.qvel``.
+        actuator_ids: (9,) actuator ids of the finger motors.
+        site_ids: (3,) fingertip site ids.
+        torque_limit: (9,) [N m].
+    """
+
+    def __init__(self, model: mujoco.MjModel, obj: ObjectSpec):
+        self.model = model
+        self.data = mujoco.MjData(model)
+        self._scratch = mujoco.MjData(model)  # zero-velocity copy for gravity torques
+        self.obj = get_object(obj)
+        jids = [model.joint(n).id for n in JOINT_NAMES]
+        self.qpos_adr = model.jnt_qposadr[jids].copy()
+        self.qvel_adr = model.jnt_dofadr[jids].copy()
+        self.actuator_ids = np.array([model.actuator(f"motor_{n}").id for n in JOINT_NAMES])
+        self.site_ids = np.array([model.site(f"tip_{n}").id for n in FINGER_NAMES])
+        oj = model.joint("object_joint").id
+        self._obj_qadr = int(model.jnt_qposadr[oj])
+        self._obj_vadr = int(model.jnt_dofadr[oj])
+        self.torque_limit = TORQUE_LIMIT.copy()
+        for arr in (self.qpos_adr, self.qvel_adr, self.actuator_ids, self.site_ids, self.torque_limit):
+            arr.setflags(write=False)
+
+    # ------------------------------------------------------------- state
+    def reset(self, q, dq=None, object_pose: Pose | None = None) -> None:
+        """Reset time, controls and state, then ``mj_forward``.
+
+        Args:
+            q: (9,) joint positions [rad].
+            dq: (9,) joint velocities [rad/s] (default zero).
+            object_pose: the object's pose (default: resting at the arena centre,
+                z = ``obj.min_height``, identity orientation); the object starts at rest.
+        """
+        q = as_array(q, (9,), "q")
+        dq = np.zeros(9) if dq is None else as_array(dq, (9,), "dq")
+        if object_pose is None:
+            object_pose = Pose([0.0, 0.0, self.obj.min_height])
+        elif not isinstance(object_pose, Pose):
+            raise InvalidInputError(f"object_pose must be a Pose, got {type(object_pose).__name__}")
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        d.qpos[self.qpos_adr] = q
+        d.qvel[self.qvel_adr] = dq
+        a = self._obj_qadr
+        d.qpos[a : a + 3] = object_pose.position
+        d.qpos[a + 3 : a + 7] = quat_xyzw_to_wxyz(object_pose.orientation)
+        mujoco.mj_forward(m, d)
+
+    def set_torques(self, tau) -> np.ndarray:
+        """Set the joint torques (9,) [N m]; clipped to ±0.396 N m. Returns the applied torques."""
+        tau = np.clip(as_array(tau, (9,), "tau"), -self.torque_limit, self.torque_limit)
+        self.data.ctrl[self.actuator_ids] = tau
+        return tau
+
+    def step(self, n: int = 1) -> None:
+        """Advance ``n`` steps of ``model.opt.timestep`` seconds, holding the current torques."""
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+            raise InvalidInputError(f"n must be a positive integer, got {n!r}")
+        mujoco.mj_step(self.model, self.data, int(n))
+
+    # ------------------------------------------------------------- readings
+    @property
+    def time(self) -> float:
+        """Simulated time [s] since the last reset."""
+        return float(self.data.time)
+
+    def joint_positions(self) -> np.ndarray:
+        """(9,) joint positions [rad]."""
+        return self.data.qpos[self.qpos_adr]
+
+    def joint_velocities(self) -> np.ndarray:
+        """(9,) joint velocities [rad/s]."""
+        return self.data.qvel[self.qvel_adr]
+
+    def object_pose(self) -> Pose:
+        """Pose of the object's centre in the world frame (orientation (x, y, z, w))."""
+        a = self._obj_qadr
+        qpos = self.data.qpos
+        return Pose(qpos[a : a + 3].copy(), quat_wxyz_to_xyzw(qpos[a + 3 : a + 7]))
+
+    def object_velocity(self) -> np.ndarray:
+        """(6,) object velocity: linear [m/s] (world frame), angular [rad/s] (object frame, MuJoCo's convention)."""
+        a = self._obj_vadr
+        return self.data.qvel[a : a + 6].copy()
+
+    def fingertip_positions(self) -> np.ndarray:
+        """(3, 3) fingertip site positions [m] (rows: finger 0, 120, 240) at the current ``qpos``.
+
+        Runs ``mj_kinematics`` first: after ``mj_step`` MuJoCo's positions
+        describe the state at the start of the step, not the integrated one.
+        """
+        mujoco.mj_kinematics(self.model, self.data)
+        return self.data.site_xpos[self.site_ids].copy()
+
+    def gravity_torques(self) -> np.ndarray:
+        """(9,) joint torques [N m] that hold the current ``q`` against gravity.
+
+        MuJoCo's bias force ``qfrc_bias`` (RNE without acceleration) of the
+        finger joints, evaluated on a scratch copy of the state at zero velocity.
+        """
+        m, s = self.model, self._scratch
+        s.qpos[:] = self.data.qpos
+        s.qvel[:] = 0.0
+        mujoco.mj_kinematics(m, s)
+        mujoco.mj_comPos(m, s)
+        mujoco.mj_comVel(m, s)
+        bias = np.empty(m.nv)
+        mujoco.mj_rne(m, s, 0, bias)
+        return bias[self.qvel_adr]
+
+    def summary(self) -> str:
+        """A few lines describing the scene."""
+        m = self.model
+        bodies = [m.body(i).name for i in range(m.nbody)]
+        return "\n".join(
+            [
+                f"bodies ({m.nbody}): {', '.join(bodies)}",
+                f"joints ({m.njnt}): 9 finger hinges + object free joint; nq={m.nq}, nv={m.nv}",
+                f"actuators ({m.nu}): torque motors, ctrlrange ±{self.torque_limit[0]} N m",
+                f"geoms: {m.ngeom}, meshes: {m.nmesh}; timestep {m.opt.timestep} s",
+                f"object: {self.obj.name}, size {self.obj.size.tolist()} m, mass {self.obj.mass} kg, "
+                f"friction {m.geom_friction[m.geom('object').id, 0]}",
+            ]
+        )
+
+    def __repr__(self):
+        return f"MujocoScene(obj={self.obj.name!r}, timestep={self.model.opt.timestep})"

@@ -1,0 +1,1 @@
+"""Trajectories: object-pose paths, optimisation and time parametrisation."""

@@ -1,0 +1,156 @@
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from rrc_opt import CUBE, CUBOID, InvalidInputError, Pose
+from rrc_opt.model.collision import LINKS, WALL_LINKS, Capsule, CollisionModel, _sample_triangles, link_meshes
+
+
+@pytest.fixture(scope="module")
+def cm(robot):
+    return CollisionModel(robot, "cube")
+
+
+def world_capsule(cm, gd, name):
+    """The capsule of geometry ``name`` in the world frame, from the query's placements."""
+    gid = cm.names.index(name)
+    M = gd.oMg[gid]
+    geom = cm.geom_model.geometryObjects[gid].geometry
+    axis = M.rotation[:, 2] * geom.halfLength
+    return Capsule(M.translation - axis, M.translation + axis, geom.radius)
+
+
+def test_capsules_contain_link_meshes_in_link_frame(robot, cm):
+    meshes = link_meshes(robot)
+    for link in LINKS:
+        d = cm.capsules[link].distance(meshes[link])
+        # Contained with the stated margin to spare.
+        assert d.max() <= -cm.margin + 1e-12, link
+
+
+def test_capsules_contain_mesh_vertices_in_world(robot, cm, rng):
+    """Transform the URDF mesh vertices with Pinocchio and check them against the placed capsules."""
+    meshes = link_meshes(robot)
+    m = robot.model
+    d = m.createData()
+    gd = pin.GeometryData(cm.geom_model)
+    for q in rng.uniform(robot.lower, robot.upper, size=(30, 9)):
+        pin.forwardKinematics(m, d, q)
+        pin.updateGeometryPlacements(m, d, cm.geom_model, gd)
+        for fname in ("0", "120", "240"):
+            for link in LINKS:
+                gid = cm.names.index(f"{link}_{fname}")
+                jid = cm.geom_model.geometryObjects[gid].parentJoint
+                V = meshes[link][rng.choice(len(meshes[link]), 200, replace=False)]
+                Vw = V @ d.oMi[jid].rotation.T + d.oMi[jid].translation
+                assert world_capsule(cm, gd, f"{link}_{fname}").distance(Vw).max() <= 1e-9
+
+
+def test_default_configuration_is_free(robot, cm):
+    assert not cm.in_collision(robot.default_q, Pose([0, 0, 0.0325]))
+    assert cm.colliding_pairs(robot.default_q, Pose([0, 0, 0.0325])) == []
+
+
+def test_tips_below_floor_collide(cm):
+    pairs = cm.colliding_pairs(np.zeros(9))
+    for f in ("0", "120", "240"):
+        assert (f"tip_{f}", "floor") in pairs
+    assert cm.in_collision(np.zeros(9))
+
+
+def test_in_collision_agrees_with_distances(robot, cm, rng):
+    pose = Pose([0.0, 0.0, 0.0325])
+    n_coll = 0
+    for q in rng.uniform(robot.lower, robot.upper, size=(400, 9)):
+        coll = cm.in_collision(q, pose)
+        pairs = cm.colliding_pairs(q, pose)
+        dist = cm.distances(q, pose)
+        assert coll == bool(pairs)
+        neg = {p for p, v in dist.items() if v < 0}
+        # Coal's boolean and distance queries agree away from grazing contact.
+        clear = {p for p, v in dist.items() if abs(v) > 1e-6}
+        assert {p for p in pairs if p in clear} == {p for p in neg if p in clear}
+        n_coll += coll
+    assert 0 < n_coll < 400
+
+
+def test_tip_contact_allowed(robot, cm):
+    # Put fingertip 0's sphere against the cube's +x face from outside: the tip touches, nothing else.
+    q = robot.default_q
+    tip = robot.fingertip_positions(q)[0]
+    pose = Pose(tip - np.array([0.0325 + cm.tip_radius - 0.002, 0.0, 0.0]))
+    pairs = cm.colliding_pairs(q, pose)
+    assert ("tip_0", "object") in pairs
+    allowed = CollisionModel.tip_contacts([0])
+    assert ("tip_0", "object") not in cm.colliding_pairs(q, pose, allowed=allowed)
+    assert cm.in_collision(q, pose, allowed=allowed) == bool(cm.colliding_pairs(q, pose, allowed=allowed))
+
+
+def test_tip_radius(cm):
+    assert cm.tip_radius == pytest.approx(0.01, abs=1e-4)
+
+
+def test_wall_profile_contains_wall_mesh(cm):
+    """Every point of the wall mesh (sampled finer than the profile was built) lies outside the free space."""
+    import coal
+
+    from rrc_opt.model.trifinger import package_dir
+
+    mesh = coal.MeshLoader().load(str(package_dir() / "meshes" / "high_table_boundary.stl"))
+    V = np.asarray(mesh.vertices())
+    T = np.array([[mesh.tri_indices(i)[j] for j in range(3)] for i in range(mesh.num_tris)])
+    P = _sample_triangles(V, T, 0.0007)
+    r = np.hypot(P[:, 0], P[:, 1])
+    R = np.array([cm.wall.radius_at(z) for z in P[:, 2]])
+    assert np.all(r >= R - 1e-9)
+    assert cm.wall.radius_at(0.01) == pytest.approx(0.195, abs=0.004)
+
+
+def test_wall_penetration_against_sampling(cm, rng):
+    """The closed-form wall test never reports clear when a sampled point of the capsule is in the wall."""
+    wall = cm.wall
+    hits = 0
+    for _ in range(3000):
+        c = np.append(rng.uniform(-0.25, 0.25, 2), rng.uniform(-0.02, 0.22))
+        a = c + rng.normal(0, 0.05, 3)
+        radius = rng.uniform(0.005, 0.03)
+        pen = wall.penetration(tuple(c), tuple(a), radius)
+        t = np.linspace(0, 1, 60)[:, None]
+        seg = c + t * (a - c)
+        # Points on the capsule surface around the segment, in the horizontal outward direction and up/down.
+        radial = seg[:, :2] / np.maximum(np.linalg.norm(seg[:, :2], axis=1, keepdims=True), 1e-12)
+        samples = [np.column_stack([seg[:, :2] + radius * radial, seg[:, 2] + dz]) for dz in (-radius, 0.0, radius)]
+        P = np.concatenate(samples)
+        inside_wall = (P[:, 2] <= wall.top) & (P[:, 2] >= 0) & (
+            np.hypot(P[:, 0], P[:, 1]) > np.array([wall.radius_at(z) for z in P[:, 2]]) + 1e-9
+        )
+        if inside_wall.any():
+            hits += 1
+            assert pen > 0
+    assert hits > 100  # the check is exercised
+
+
+def test_upper_and_middle_links_never_reach_wall(robot, cm, rng):
+    """Supports checking only the lower and tip links against the wall."""
+    assert set(WALL_LINKS) == {"lower", "tip"}
+    m = robot.model
+    d = m.createData()
+    gd = pin.GeometryData(cm.geom_model)
+    for q in rng.uniform(robot.lower, robot.upper, size=(3000, 9)):
+        pin.forwardKinematics(m, d, q)
+        pin.updateGeometryPlacements(m, d, cm.geom_model, gd)
+        for f in ("0", "120", "240"):
+            for link in ("upper", "middle"):
+                cap = world_capsule(cm, gd, f"{link}_{f}")
+                assert cm.wall.penetration(tuple(cap.a), tuple(cap.b), cap.radius) < 0
+
+
+def test_cuboid_model_and_bad_input(robot):
+    cm2 = CollisionModel(robot, CUBOID)
+    np.testing.assert_allclose(cm2.geom_model.geometryObjects[cm2.object_id].geometry.halfSide, CUBOID.half_size)
+    with pytest.raises(InvalidInputError):
+        cm2.in_collision(robot.default_q, allowed=[("tip_0", "nothing")])
+    with pytest.raises(InvalidInputError):
+        cm2.in_collision(np.zeros(4))
+    with pytest.raises(InvalidInputError):
+        CollisionModel(robot, CUBE, margin=-0.01)
