@@ -327,13 +327,20 @@ class CollisionModel:
         self._pair_index = {frozenset(p): k for k, p in enumerate(self.pairs)}
         self._gdata: dict = {}
         # Capsule segment end points in their geometry frame, for the wall test.
-        # Wall test: the wall links of each finger hang from one joint; keep their segments in its frame.
+        # Wall test: the wall links of each finger hang from one joint; keep their segments in its frame,
+        # plus one capsule that bounds them all (tested first: the links are checked only when it touches).
         self._wall_seg = []
         for gid in self._wall_geoms:
             go = gm.geometryObjects[gid]
             link = self.names[gid].split("_")[0]
             cap = self.capsules[link]
             self._wall_seg.append((gid, go.parentJoint, tuple(cap.a.tolist()), tuple(cap.b.tolist()), cap.radius))
+        caps = [self.capsules[link] for link in WALL_LINKS]
+        a, b = caps[0].a, caps[-1].b
+        bound = Capsule(a, b, 0.0)
+        radius = max(float(bound.distance(np.stack([c.a, c.b])).max()) + c.radius for c in caps)
+        self._wall_bound = (tuple(a.tolist()), tuple(b.tolist()), radius)
+        self._wall_joints = sorted({seg[1] for seg in self._wall_seg})
 
     def _geometry_data(self, allowed: frozenset, with_object: bool) -> pin.GeometryData:
         key = (allowed, with_object)
@@ -393,14 +400,16 @@ class CollisionModel:
         q, gd = self._update(q, object_pose, allowed)
         if self._compute(q, gd, stop_at_first=True):
             return True
-        oMi, cache = self.data.oMi, {}
+        oMi = self.data.oMi
         penetration = self.wall.penetration
-        for _, jid, a, b, radius in self._wall_seg:
-            H = cache.get(jid)
-            if H is None:
-                H = cache[jid] = oMi[jid].homogeneous.tolist()
-            if penetration(_apply(H, a), _apply(H, b), radius) > 0.0:
-                return True
+        ba, bb, br = self._wall_bound
+        for jid in self._wall_joints:
+            H = oMi[jid].homogeneous.tolist()
+            if penetration(_apply(H, ba), _apply(H, bb), br) <= 0.0:
+                continue
+            for _, j, a, b, radius in self._wall_seg:
+                if j == jid and penetration(_apply(H, a), _apply(H, b), radius) > 0.0:
+                    return True
         return False
 
     def colliding_pairs(self, q, object_pose=None, allowed=None) -> list[tuple[str, str]]:
