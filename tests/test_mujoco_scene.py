@@ -1,0 +1,201 @@
+"""Tests of the MuJoCo scene: agreement with the Pinocchio model, rest, PD tracking, input checks."""
+
+import numpy as np
+import pytest
+
+from rrc_opt.errors import InvalidInputError
+from rrc_opt.model.mujoco_scene import (
+    JOINT_NAMES,
+    MujocoScene,
+    build_scene,
+    quat_wxyz_to_xyzw,
+    quat_xyzw_to_wxyz,
+)
+from rrc_opt.model.objects import CUBE, CUBOID
+from rrc_opt.model.trifinger import TriFinger, package_dir
+from rrc_opt.task import Pose
+
+# Measured: positions agree to ~1e-16 m and gravity torques to ~1e-16 N m (MuJoCo fuses the
+# tip link into the lower link, which combines the inertias exactly); the bounds leave margin
+# for round-off only.
+TIP_TOL = 1e-9  # m
+GRAVITY_TOL = 1e-12  # N m
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return TriFinger.load()
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return build_scene("cube")
+
+
+def test_structure(scene, robot):
+    m = scene.model
+    assert isinstance(scene, MujocoScene)
+    assert m.nu == 9 and m.nq == 9 + 7 and m.nv == 9 + 6
+    assert m.opt.timestep == 0.001
+    jids = [m.joint(n).id for n in JOINT_NAMES]
+    np.testing.assert_array_equal(m.jnt_range[jids, 0], robot.model.lowerPositionLimit)
+    np.testing.assert_array_equal(m.jnt_range[jids, 1], robot.model.upperPositionLimit)
+    assert m.jnt_limited[jids].all()
+    np.testing.assert_array_equal(m.actuator_ctrlrange, np.tile([-0.396, 0.396], (9, 1)))
+    assert m.actuator_ctrllimited.all()
+    body = m.body("object").id
+    assert m.body_mass[body] == pytest.approx(CUBE.mass)
+    np.testing.assert_allclose(m.body_inertia[body], np.diag(CUBE.inertia), rtol=1e-12)
+    np.testing.assert_allclose(m.geom_size[m.geom("object").id], CUBE.half_size)
+    assert m.geom_friction[m.geom("object").id, 0] == CUBE.friction
+    # The robot's mass equals the URDF's (Pinocchio) mass.
+    assert m.body_mass[1:-1].sum() == pytest.approx(sum(i.mass for i in robot.model.inertias), abs=1e-12)
+    text = scene.summary()
+    assert "actuators (9)" in text and "cube" in text and "0.001" in text
+
+
+def test_meshes_from_the_package(scene):
+    from rrc_opt.model import mujoco_scene
+    from rrc_opt.model.trifinger import urdf_path
+
+    files = mujoco_scene._mesh_files(urdf_path().read_text(), package_dir())
+    assert set(files) == {"center_axis_sim.stl", "int_sim.stl", "motor_sim.stl", "prox-sim.stl",
+                          "tip_link_sim.stl", "tip_sim.stl"}
+    for p in files.values():
+        assert p.is_absolute() and p.is_file() and package_dir() in p.parents
+    m = scene.model
+    assert m.nmesh == 5  # the four collision meshes of the URDF + the arena wall
+    wall = m.geom("arena_wall").id
+    assert m.geom_contype[wall] == 0 and m.geom_conaffinity[wall] == 0  # visual only
+    assert sum(m.geom(i).name.startswith("wall_") for i in range(m.ngeom)) == 36
+
+
+def test_fingertips_agree_with_pinocchio(scene, robot):
+    rng = np.random.default_rng(1)
+    worst = 0.0
+    for _ in range(200):
+        q = rng.uniform(robot.lower, robot.upper)
+        scene.reset(q)
+        worst = max(worst, np.abs(scene.fingertip_positions() - robot.fingertip_positions(q)).max())
+    assert worst < TIP_TOL, worst
+
+
+def test_gravity_agrees_with_pinocchio(scene, robot):
+    rng = np.random.default_rng(2)
+    worst = 0.0
+    for _ in range(50):
+        q = rng.uniform(robot.lower, robot.upper)
+        # A non-zero velocity must not leak into the gravity torques.
+        scene.reset(q, dq=rng.uniform(-5.0, 5.0, 9))
+        worst = max(worst, np.abs(scene.gravity_torques() - robot.gravity_torques(q)).max())
+    assert worst < GRAVITY_TOL, worst
+
+
+def test_object_rests_and_fingers_hold(scene, robot):
+    start = Pose([0.0, 0.0, 0.0325])
+    scene.reset(robot.default_q, object_pose=start)
+    tips0 = scene.fingertip_positions()
+    for _ in range(500):
+        scene.set_torques(scene.gravity_torques())
+        scene.step()
+    pose = scene.object_pose()
+    assert abs(pose.position[2] - 0.0325) < 1e-3
+    assert np.linalg.norm(pose.position[:2]) < 1e-3
+    assert abs(abs(pose.orientation[3]) - 1.0) < 1e-6
+    assert np.abs(scene.fingertip_positions() - tips0).max() < 3e-3
+    assert scene.time == pytest.approx(0.5)
+
+
+def test_pd_tracks_joint_target(scene, robot):
+    # Target with the fingertips above the cube (z = 0.093 m): no contact on the way.
+    q_des = np.tile([0.2, 1.1, -1.9], 3)
+    kp, kd = 1.5, 0.08  # N m / rad, N m s / rad
+    scene.reset(robot.default_q)
+    for _ in range(1000):
+        q, dq = scene.joint_positions(), scene.joint_velocities()
+        applied = scene.set_torques(kp * (q_des - q) - kd * dq + scene.gravity_torques())
+        assert np.all(np.abs(applied) <= 0.396)
+        scene.step()
+    assert np.abs(scene.joint_positions() - q_des).max() < 0.02
+
+
+def test_set_torques_clips(scene, robot):
+    scene.reset(robot.default_q)
+    applied = scene.set_torques(np.full(9, 2.0))
+    np.testing.assert_array_equal(applied, np.full(9, 0.396))
+    np.testing.assert_array_equal(scene.data.ctrl[scene.actuator_ids], np.full(9, 0.396))
+
+
+def test_quaternion_helpers_round_trip():
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        np.testing.assert_array_equal(quat_wxyz_to_xyzw(quat_xyzw_to_wxyz(q)), q)
+        np.testing.assert_array_equal(quat_xyzw_to_wxyz(q), [q[3], q[0], q[1], q[2]])
+    np.testing.assert_array_equal(quat_xyzw_to_wxyz([0, 0, 0, 1]), [1, 0, 0, 0])
+
+
+def test_object_pose_round_trip(scene, robot):
+    rng = np.random.default_rng(4)
+    q = rng.normal(size=4)
+    pose = Pose([0.05, -0.02, 0.08], q / np.linalg.norm(q))
+    scene.reset(robot.default_q, object_pose=pose)
+    got = scene.object_pose()
+    np.testing.assert_allclose(got.position, pose.position, atol=1e-15)
+    np.testing.assert_allclose(got.orientation, pose.orientation, atol=1e-15)
+    np.testing.assert_allclose(scene.data.xquat[scene.model.body("object").id], quat_xyzw_to_wxyz(pose.orientation))
+
+
+def test_cuboid_and_friction_override():
+    s = build_scene(CUBOID, friction=0.8)
+    m = s.model
+    np.testing.assert_allclose(m.geom_size[m.geom("object").id], CUBOID.half_size)
+    assert m.geom_friction[m.geom("object").id, 0] == 0.8
+    assert s.object_pose().position[2] == pytest.approx(CUBOID.min_height)
+
+
+@pytest.mark.parametrize(
+    "call",
+    [
+        lambda s: s.set_torques(np.zeros(8)),
+        lambda s: s.set_torques(np.r_[np.zeros(8), np.nan]),
+        lambda s: s.set_torques(np.r_[np.zeros(8), np.inf]),
+        lambda s: s.reset(np.zeros(3)),
+        lambda s: s.reset(np.zeros(9), dq=np.full(9, np.nan)),
+        lambda s: s.reset(np.zeros(9), object_pose=[0, 0, 0.1]),
+        lambda s: s.step(0),
+        lambda s: s.step(1.5),
+    ],
+)
+def test_bad_input_raises(scene, call):
+    with pytest.raises(InvalidInputError):
+        call(scene)
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [{"obj": "sphere"}, {"timestep": 0.0}, {"joint_damping": -1.0}, {"friction": float("nan")}],
+)
+def test_bad_build_arguments(kwargs):
+    with pytest.raises(InvalidInputError):
+        build_scene(**kwargs)
+
+
+def test_bad_quaternions():
+    with pytest.raises(InvalidInputError):
+        quat_xyzw_to_wxyz([0, 0, 1])
+    with pytest.raises(InvalidInputError):
+        quat_wxyz_to_xyzw([np.nan, 0, 0, 1])
+
+
+def test_wall_stops_the_object(scene, robot):
+    scene.reset(robot.default_q, object_pose=Pose([0.1, 0.0, 0.0325]))
+    scene.data.qvel[scene.model.jnt_dofadr[scene.model.joint("object_joint").id]] = 1.0  # 1 m/s along +x
+    reach = 0.0
+    for _ in range(1000):
+        scene.set_torques(scene.gravity_torques())
+        scene.step()
+        reach = max(reach, scene.object_pose().position[0])
+    # Face at most a few mm (soft contact) beyond the ring's inner radius 0.195 m.
+    assert 0.15 < reach < 0.195 - 0.0325 + 3e-3
