@@ -36,6 +36,7 @@ __all__ = [
     "evaluate_state",
     "as_rng",
     "quat_to_matrix",
+    "resting_orientation",
 ]
 
 ARENA_RADIUS = 0.195
@@ -290,6 +291,35 @@ def sample_initial_pose(obj="cube", rng=0) -> Pose:
     face = _FACE_UP[allowed[rng.integers(len(allowed))]]
     rot = Rotation.from_euler("z", rng.uniform(0.0, 2.0 * np.pi)) * face
     return Pose(np.array([xy[0], xy[1], heights.min()]), rot.as_quat())
+
+
+def resting_orientation(goal_orientation, obj="cube", start_orientation=None) -> np.ndarray:
+    """The orientation (x, y, z, w) resting on the floor that is nearest to ``goal_orientation``.
+
+    The object rests on one of its largest faces (see :func:`sample_initial_pose`)
+    turned about the vertical. With ``start_orientation`` given, the face that is
+    down in it stays down and only the yaw is chosen (the align-yaw motion);
+    without, the face is chosen too (align-yaw and align-pitch). The yaw is the
+    closed-form maximiser of ``trace(R_goal^T R_z(yaw) F)``.
+    """
+    obj = get_object(obj)
+    Rg = quat_to_matrix(unit_quaternion(goal_orientation, "goal_orientation"))
+    if start_orientation is not None:
+        Rs = quat_to_matrix(unit_quaternion(start_orientation, "start_orientation"))
+        faces = [Rs]
+    else:
+        heights = np.array([np.abs(r.apply(np.diag(obj.half_size))[:, 2]).max() for r in _FACE_UP])
+        faces = [_FACE_UP[i].as_matrix() for i in np.flatnonzero(heights <= heights.min() + 1e-12)]
+    best, best_tr = None, -np.inf
+    for F in faces:
+        M = F @ Rg.T
+        yaw = np.arctan2(M[0, 1] - M[1, 0], M[0, 0] + M[1, 1])
+        Rz = Rotation.from_euler("z", yaw).as_matrix()
+        R = Rz @ F
+        tr = np.trace(Rg.T @ R)
+        if tr > best_tr:
+            best, best_tr = R, tr
+    return Rotation.from_matrix(best).as_quat()
 
 
 def validate_goal(pose: Pose, level: int, obj="cube") -> None:

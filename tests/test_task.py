@@ -147,3 +147,25 @@ def test_orientation_error_range():
     for _ in range(100):
         e = orientation_error(g, Rotation.random(random_state=rng).as_quat())
         assert 0.0 <= e <= 1.0
+
+
+@pytest.mark.parametrize("obj", [CUBE, CUBOID], ids=["cube", "cuboid"])
+def test_resting_orientation_is_nearest_resting_pose(obj):
+    from rrc_opt.task import resting_orientation
+
+    rng = np.random.default_rng(4)
+    for _ in range(50):
+        goal = Rotation.random(random_state=rng)
+        q = resting_orientation(goal.as_quat(), obj)
+        R = Rotation.from_quat(q)
+        # It rests on a largest face: the centre height equals the smallest half size.
+        assert np.abs(R.apply(np.diag(obj.half_size))[:, 2]).max() == pytest.approx(obj.min_height)
+        best = (goal.inv() * R).magnitude()
+        # No sampled resting orientation is nearer to the goal.
+        for _ in range(200):
+            other = Rotation.from_quat(sample_initial_pose(obj, rng).orientation)
+            assert (goal.inv() * other).magnitude() >= best - 1e-9
+        # Yaw only: the face down in the start stays down.
+        start = Rotation.from_quat(sample_initial_pose(obj, rng).orientation)
+        qy = Rotation.from_quat(resting_orientation(goal.as_quat(), obj, start.as_quat()))
+        np.testing.assert_allclose(qy.inv().apply([0, 0, 1]), start.inv().apply([0, 0, 1]), atol=1e-9)
