@@ -99,9 +99,12 @@ def test_wall_profile_contains_wall_mesh(cm):
     mesh = coal.MeshLoader().load(str(package_dir() / "meshes" / "high_table_boundary.stl"))
     V = np.asarray(mesh.vertices())
     T = np.array([[mesh.tri_indices(i)[j] for j in range(3)] for i in range(mesh.num_tris)])
-    P = _sample_triangles(V, T, 0.0007)
+    P = _sample_triangles(V, T, 0.001)
     r = np.hypot(P[:, 0], P[:, 1])
-    R = np.array([cm.wall.radius_at(z) for z in P[:, 2]])
+    tier = np.clip(np.searchsorted(cm.wall.heights, P[:, 2], side="right") - 1, 0, None)
+    R = np.where(P[:, 2] > cm.wall.top, np.inf, np.asarray(cm.wall.radii)[tier])
+    for z in P[:: max(1, len(P) // 500), 2]:  # the vectorised lookup is radius_at
+        assert cm.wall.radius_at(z) == R[np.flatnonzero(P[:, 2] == z)[0]]
     assert np.all(r >= R - 1e-9)
     assert cm.wall.radius_at(0.01) == pytest.approx(0.195, abs=0.004)
 

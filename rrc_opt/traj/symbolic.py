@@ -16,7 +16,7 @@ import numpy as np
 from ..errors import ModelError
 from ..model.trifinger import TriFinger
 
-__all__ = ["fingertip_function", "rotation_expr"]
+__all__ = ["fingertip_function", "points_function", "rotation_expr"]
 
 _AXES = {"JointModelRX": 0, "JointModelRY": 1, "JointModelRZ": 2}
 
@@ -45,8 +45,18 @@ def fingertip_function(robot: TriFinger) -> ca.Function:
     return _build(id(robot.model), robot)
 
 
-@lru_cache(maxsize=4)
-def _build(_key: int, robot: TriFinger) -> ca.Function:
+def points_function(robot: TriFinger, points: tuple) -> ca.Function:
+    """CasADi function ``q (9,) -> (3, m)``: world positions [m] of ``points``.
+
+    ``points`` is a tuple of (joint id, (x, y, z) in that joint's frame).
+    """
+    q, R, t = _frames(robot)
+    cols = [t[j] + R[j] @ ca.SX(np.asarray(p, dtype=float)) for j, p in points]
+    return ca.Function("points", [q], [ca.horzcat(*cols)], ["q"], ["points"])
+
+
+def _frames(robot: TriFinger):
+    """Symbolic joint placements (rotation, translation) of every joint, in the world frame."""
     m = robot.model
     q = ca.SX.sym("q", m.nq)
     R = [ca.SX.eye(3)] * m.njoints
@@ -62,6 +72,13 @@ def _build(_key: int, robot: TriFinger) -> ca.Function:
         qi = q[m.joints[j].idx_q]
         R[j] = Rp @ _rot(_AXES[kind], ca.cos(qi), ca.sin(qi))
         t[j] = tp
+    return q, R, t
+
+
+@lru_cache(maxsize=4)
+def _build(_key: int, robot: TriFinger) -> ca.Function:
+    m = robot.model
+    q, R, t = _frames(robot)
     tips = []
     for fid in robot.tip_frame_ids:
         f = m.frames[fid]

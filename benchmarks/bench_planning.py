@@ -1,0 +1,75 @@
+"""Planning benchmark: the grasp-planning loop (grasps + RRT + shortcut) on seeded problems.
+
+For each planner variant, level (2, 3, 4) and object, runs N problems
+(benchmarks/problems.py) with the default 1 s budget and prints and saves
+(benchmarks/results/bench_planning.json) the success rate, the remaining cost,
+median and p95 planning time, nodes and pose checks per plan.
+
+Usage: python benchmarks/bench_planning.py [N]   (default N = 100)
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+from _timing import print_table, save
+from problems import problems
+
+from rrc_opt.planning import PlanOptions, Planner
+from rrc_opt.traj.rrt import PLANNERS, RRTOptions
+
+
+def run(n: int) -> dict:
+    results = {}
+    rows = []
+    for obj in ("cube", "cuboid"):
+        planner = Planner(obj)
+        for variant in PLANNERS:
+            for level in (2, 3, 4):
+                recs = []
+                for k, (state, goal) in enumerate(problems(obj, level, n)):
+                    opts = PlanOptions(seed=k, rrt=RRTOptions(planner=variant))
+                    plan = planner.plan(state, goal, opts)
+                    recs.append((plan.found, plan.cost, plan.stats["time_total"], plan.stats["nodes"],
+                                 plan.stats["checks"], plan.stats["grasps_tried"]))
+                found = np.array([r[0] for r in recs])
+                cost = np.array([r[1] for r in recs])
+                t = np.array([r[2] for r in recs]) * 1e3
+                entry = {
+                    "problems": n,
+                    "success_rate": float(found.mean()),
+                    "cost_median": float(np.median(cost)),
+                    "cost_le_0.01": float(np.mean(cost <= 0.01)),
+                    "time_ms_median": float(np.median(t)),
+                    "time_ms_p95": float(np.percentile(t, 95)),
+                    "time_ms_median_success": float(np.median(t[found])) if found.any() else None,
+                    "nodes_median": float(np.median([r[3] for r in recs])),
+                    "checks_median": float(np.median([r[4] for r in recs])),
+                    "grasps_tried_mean": float(np.mean([r[5] for r in recs])),
+                }
+                results[f"{obj}/{variant}/level{level}"] = entry
+                rows.append((obj, variant, level, f"{entry['success_rate']:.2f}", f"{entry['cost_median']:.4f}",
+                             f"{entry['cost_le_0.01']:.2f}", f"{entry['time_ms_median']:.1f}", f"{entry['time_ms_p95']:.1f}",
+                             f"{entry['nodes_median']:.0f}", f"{entry['checks_median']:.0f}"))
+                print(*rows[-1], flush=True)
+    print()
+    print_table(rows, ("object", "planner", "level", "success", "cost med", "cost<=.01", "t med ms", "t p95 ms",
+                       "nodes", "checks"))
+    return results
+
+
+def main() -> None:
+    n = int(sys.argv[1]) if len(sys.argv) > 1 else 100
+    t0 = time.perf_counter()
+    res = run(n)
+    path = save("bench_planning", {"results": res, "budget_s": PlanOptions().budget,
+                                   "wall_time_s": time.perf_counter() - t0,
+                                   "targets": {"success_cube": 0.98, "success_cuboid": 0.95,
+                                               "level4_median_ms": 50, "level4_p95_ms": 300}})
+    print(f"saved {path}")
+
+
+if __name__ == "__main__":
+    main()

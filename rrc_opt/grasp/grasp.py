@@ -1,0 +1,124 @@
+"""Grasps: fingertip contacts on the object, in the object frame.
+
+A :class:`Grasp` holds, for each finger (rows: finger 0, 120, 240), a contact
+point on the object's surface and the inward surface normal there, both in the
+object frame, so the grasp moves with the object. A finger may be inactive
+(partial grasps with one or two fingers); its row is then unused. The fingertip
+is a sphere of radius ``tip_radius`` (read from the URDF's tip mesh) whose
+centre, the fingertip frame, sits on the outward normal at ``tip_radius`` from
+the contact: the sphere touches the face.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .._checks import as_array, positive
+from ..errors import InvalidInputError
+from ..model.objects import ObjectSpec, get_object
+from ..task import Pose
+
+__all__ = ["Grasp", "contacts_from_fingertips"]
+
+
+@dataclass(frozen=True, eq=False)
+class Grasp:
+    """Fingertip contacts on an object.
+
+    Attributes:
+        points: (3, 3) contact points in the object frame [m], one row per finger.
+        normals: (3, 3) inward unit surface normals at the contacts (object frame).
+        active: (3,) bool, the fingers that touch the object.
+        obj: the object.
+        tip_radius: fingertip sphere radius [m].
+        q: (9,) joint configuration that realises the grasp at the pose it was
+            found for (inactive fingers at their given joints), or None.
+        score: the sampler's ranking value (lower is better), 0 when unranked.
+        source: where the contacts came from ("heuristic", "random", "fingertips").
+    """
+
+    points: np.ndarray
+    normals: np.ndarray
+    active: np.ndarray
+    obj: ObjectSpec
+    tip_radius: float = 0.01
+    q: np.ndarray | None = None
+    score: float = 0.0
+    source: str = ""
+    margin: float = field(default=0.0)
+
+    def __post_init__(self):
+        pts = as_array(self.points, (3, 3), "points").copy()
+        nrm = as_array(self.normals, (3, 3), "normals").copy()
+        act = np.asarray(self.active, dtype=bool).copy()
+        if act.shape != (3,):
+            raise InvalidInputError(f"active must have shape (3,), got {act.shape}")
+        if not act.any():
+            raise InvalidInputError("a grasp needs at least one active finger, got active = [False, False, False]")
+        lengths = np.linalg.norm(nrm[act], axis=1)
+        if np.any(lengths < 1e-9):
+            raise InvalidInputError(f"normals of active fingers must be non-zero, got {nrm[act].tolist()}")
+        nrm[act] /= lengths[:, None]
+        for a in (pts, nrm, act):
+            a.setflags(write=False)
+        object.__setattr__(self, "points", pts)
+        object.__setattr__(self, "normals", nrm)
+        object.__setattr__(self, "active", act)
+        object.__setattr__(self, "obj", get_object(self.obj))
+        object.__setattr__(self, "tip_radius", positive(self.tip_radius, "tip_radius"))
+        if self.q is not None:
+            q = as_array(self.q, (9,), "q").copy()
+            q.setflags(write=False)
+            object.__setattr__(self, "q", q)
+
+    @property
+    def n_active(self) -> int:
+        return int(self.active.sum())
+
+    @property
+    def fingers(self) -> np.ndarray:
+        """Indices (0-2) of the active fingers."""
+        return np.flatnonzero(self.active)
+
+    def tip_targets(self, pose: Pose) -> np.ndarray:
+        """(3, 3) world positions [m] of the fingertip centres for the object at ``pose``.
+
+        Rows of inactive fingers are the contact rows mapped too (unused).
+        """
+        local = self.points - self.normals * self.tip_radius
+        return local @ pose.rotation.T + pose.position
+
+    def contact_points_world(self, pose: Pose) -> np.ndarray:
+        """(3, 3) contact points in the world frame [m]."""
+        return self.points @ pose.rotation.T + pose.position
+
+    def normals_world(self, pose: Pose) -> np.ndarray:
+        """(3, 3) inward normals in the world frame."""
+        return self.normals @ pose.rotation.T
+
+    def with_q(self, q) -> "Grasp":
+        """A copy realised by joint configuration ``q`` (9,)."""
+        return Grasp(self.points, self.normals, self.active, self.obj, self.tip_radius, q, self.score, self.source, self.margin)
+
+    def __repr__(self):
+        return (
+            f"Grasp(fingers={self.fingers.tolist()}, source={self.source!r}, score={self.score:.4g}, "
+            f"points={np.round(self.points[self.active], 4).tolist()})"
+        )
+
+
+def contacts_from_fingertips(tips_world, pose: Pose, obj, tip_radius: float, active=None) -> Grasp:
+    """The grasp made by fingertip centres ``tips_world`` (3, 3) [m] on the object at ``pose``.
+
+    Each tip centre is projected on the nearest face of the object (as the RRC
+    2020 system does); the contact is the projected point, the normal the
+    face's inward normal.
+    """
+    obj = get_object(obj)
+    tips = as_array(tips_world, (3, 3), "tips_world")
+    local = (tips - pose.position) @ pose.rotation
+    proj, outward = obj.project_to_surface(local)
+    act = np.ones(3, bool) if active is None else np.asarray(active, dtype=bool)
+    return Grasp(proj, -outward, act, obj, tip_radius, source="fingertips")

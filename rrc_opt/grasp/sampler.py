@@ -1,0 +1,356 @@
+"""Grasp sampling: candidate contacts, finger assignment, feasibility and force closure.
+
+Candidates come from (a) predefined heuristic contact sets of each object,
+(b) random contact points on the object's faces, away from the edges, and,
+when the grasp must also hold at a goal pose, (c) contacts on the axis of the
+rotation from the start to the goal (:func:`axis_contacts`), tried first. Every
+assignment of fingers to contacts is considered; each is realised by
+closed-form IK seeded from the current configuration, then ranked by its score
+
+    score = |q_grasp - q_current|  +  partial_penalty * (3 - active fingers)   [rad]
+
+(the joint motion to reach the grasp; partial grasps rank after full ones) and
+checked cheapest first: fingertip above the floor, no collision of any link
+with the object (tips excepted), the floor (tips may touch it, not go under it),
+the arena wall or another finger, and force closure for full grasps.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import math
+import time
+from dataclasses import dataclass
+from typing import Iterator
+
+import numpy as np
+
+from ..errors import InvalidInputError
+from ..model.collision import CollisionModel
+from ..model.objects import get_object
+from ..model.trifinger import TriFinger
+from ..task import ARENA_RADIUS, Pose, as_rng
+from .forces import is_force_closure
+from .grasp import Grasp
+
+__all__ = ["GraspSampler", "GraspOptions", "heuristic_contacts", "axis_contacts"]
+
+logger = logging.getLogger(__name__)
+logger.addHandler(logging.NullHandler())
+
+_PERMS = list(itertools.permutations(range(3)))
+
+
+@dataclass(frozen=True)
+class GraspOptions:
+    """Options of :class:`GraspSampler` (validated when built).
+
+    Attributes:
+        n_random: random contact sets per batch.
+        edge_margin: distance [m] of random contacts from the face edges; None
+            picks 0.3 x the smallest face half-width, at most 8 mm.
+        use_heuristics: yield the predefined contact sets first.
+        allow_partial: also yield two-finger grasps on opposite faces.
+        partial_penalty: score added per inactive finger [rad].
+        floor_tolerance: how far [m] a fingertip sphere may reach below the floor plane
+            (the tips may touch the floor, as when grasping a flat cuboid).
+        require_force_closure: reject full grasps that are not in force closure.
+        budget: default time budget [s] of one :meth:`GraspSampler.sample` call.
+        max_batches: random batches per call at most.
+    """
+
+    n_random: int = 24
+    edge_margin: float | None = None
+    use_heuristics: bool = True
+    allow_partial: bool = True
+    partial_penalty: float = 3.0
+    floor_tolerance: float = 0.002
+    require_force_closure: bool = True
+    budget: float = 1.0
+    max_batches: int = 50
+
+    def __post_init__(self):
+        if int(self.n_random) != self.n_random or self.n_random < 0:
+            raise InvalidInputError(f"n_random must be an integer >= 0, got {self.n_random!r}")
+        if self.edge_margin is not None and not (math.isfinite(self.edge_margin) and self.edge_margin >= 0):
+            raise InvalidInputError(f"edge_margin must be None or finite and >= 0 m, got {self.edge_margin!r}")
+        for name in ("partial_penalty", "floor_tolerance"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise InvalidInputError(f"{name} must be finite and >= 0, got {v!r}")
+        if not (math.isfinite(self.budget) and self.budget > 0):
+            raise InvalidInputError(f"budget must be finite and > 0 s, got {self.budget!r}")
+        if int(self.max_batches) != self.max_batches or self.max_batches < 0:
+            raise InvalidInputError(f"max_batches must be an integer >= 0, got {self.max_batches!r}")
+
+
+def heuristic_contacts(obj) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Predefined contact sets [(points (3, 3), inward normals (3, 3))] in the object frame.
+
+    Cube (all faces alike): two opposite face centres plus the centre of a third
+    face, for each of the 3 opposite pairs and 4 third faces (12 sets).
+    Elongated box (the cuboid): one contact at the centre of a long face and two
+    on the opposite face, offset along the long axis by 0.3 x its length, for
+    each of the four long faces (4 sets).
+    """
+    obj = get_object(obj)
+    h = obj.half_size
+    N = obj.face_normals  # outward, order +x, -x, +y, -y, +z, -z
+    sets = []
+    long_axis = int(np.argmax(obj.size))
+    elongated = obj.size[long_axis] > 1.5 * np.sort(obj.size)[1]
+    if not elongated:
+        for axis in range(3):
+            pair = (2 * axis, 2 * axis + 1)
+            for third in range(6):
+                if third in pair:
+                    continue
+                faces = [pair[0], pair[1], third]
+                pts = np.array([N[f] * h for f in faces])
+                sets.append((pts, -N[faces]))
+    else:
+        offset = 0.3 * obj.size[long_axis]
+        e = np.eye(3)[long_axis]
+        for f in range(6):
+            if f // 2 == long_axis:
+                continue
+            opp = f + 1 if f % 2 == 0 else f - 1
+            pts = np.array([N[f] * h, N[opp] * h + offset * e, N[opp] * h - offset * e])
+            sets.append((pts, -N[[f, opp, opp]]))
+    return sets
+
+
+def axis_contacts(obj, axis, margin: float) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Contact sets for turning the object about ``axis`` (3,) (object frame, through its centre).
+
+    Two contacts where the axis leaves the box (the object turns about the line
+    through them, like a knob), moved inside the faces by ``margin`` [m] from the
+    edges, and a third contact at the centre of each face that the axis does not
+    leave through (up to four sets). Empty for a zero axis.
+    """
+    obj = get_object(obj)
+    h = obj.half_size
+    u = np.asarray(axis, dtype=float)
+    n = float(np.linalg.norm(u))
+    if n < 1e-9:
+        return []
+    u = u / n
+    with np.errstate(divide="ignore"):
+        t = float(np.min(np.where(np.abs(u) > 1e-12, h / np.abs(u), np.inf)))
+    ax = int(np.argmax(np.abs(u) / h))
+    N = obj.face_normals
+    lim = np.maximum(h - margin, 0.0)
+    pair = []
+    for sign in (1.0, -1.0):
+        pt = np.clip(sign * t * u, -lim, lim)
+        pt[ax] = np.sign(sign * u[ax]) * h[ax]
+        pair.append(pt)
+    f_pos = 2 * ax + (0 if u[ax] > 0 else 1)
+    f_neg = 2 * ax + (1 if u[ax] > 0 else 0)
+    sets = []
+    for third in range(6):
+        if third in (f_pos, f_neg):
+            continue
+        pts = np.array([pair[0], pair[1], N[third] * h])
+        sets.append((pts, -N[[f_pos, f_neg, third]]))
+    return sets
+
+
+class GraspSampler:
+    """Yields feasible grasps of an object at a pose, cheapest first.
+
+    Args:
+        robot: the :class:`TriFinger`.
+        obj: the object (name or spec).
+        options: :class:`GraspOptions`.
+        collision: a :class:`CollisionModel` for ``obj`` (built when None).
+    """
+
+    def __init__(self, robot: TriFinger, obj="cube", options: GraspOptions | None = None, collision=None):
+        self.robot = robot
+        self.obj = get_object(obj)
+        self.options = options or GraspOptions()
+        if not isinstance(self.options, GraspOptions):
+            raise InvalidInputError(f"options must be GraspOptions, got {type(self.options).__name__}")
+        self.collision = collision or CollisionModel(robot, self.obj)
+        if self.collision.obj != self.obj:
+            raise InvalidInputError(f"collision model is for {self.collision.obj.name}, not {self.obj.name}")
+        self.tip_radius = self.collision.tip_radius
+        m = self.options.edge_margin
+        self.edge_margin = min(0.008, 0.3 * float(np.sort(self.obj.half_size)[0])) if m is None else float(m)
+        self._heuristics = heuristic_contacts(self.obj)
+        self._allowed = {}
+
+    # --------------------------------------------------------------- checks
+    def allowed_pairs(self, active) -> frozenset:
+        """Collision pairs allowed for a grasp with ``active`` fingers: their tips on the object and floor."""
+        key = tuple(bool(a) for a in active)
+        out = self._allowed.get(key)
+        if out is None:
+            fingers = [k for k in range(3) if key[k]]
+            out = CollisionModel.tip_contacts(fingers) | CollisionModel.tips_on_floor(fingers)
+            self._allowed[key] = out
+        return out
+
+    def check_pose(self, pose: Pose) -> None:
+        """Raise :class:`InvalidInputError` unless ``pose`` has its centre inside the arena and above the floor."""
+        if not isinstance(pose, Pose):
+            raise InvalidInputError(f"object pose must be a Pose, got {type(pose).__name__}")
+        r = math.hypot(pose.position[0], pose.position[1])
+        if r > ARENA_RADIUS or pose.position[2] < 0.0:
+            raise InvalidInputError(
+                f"object position {pose.position.tolist()} is outside the arena "
+                f"(radius <= {ARENA_RADIUS} m, z >= 0 m)"
+            )
+
+    def realise(self, grasp: Grasp, pose: Pose, seed) -> np.ndarray | None:
+        """Joint configuration (9,) that holds ``grasp`` at ``pose``, or None when infeasible.
+
+        Active fingers are solved by IK seeded from ``seed`` (9,); inactive ones
+        keep their seed joints. Checks: IK success within joint limits, every
+        active fingertip no lower than ``tip_radius - floor_tolerance``, and no
+        collision other than the active tips touching the object and the floor.
+        """
+        targets = grasp.tip_targets(pose)
+        zmin = self.tip_radius - self.options.floor_tolerance
+        q = np.array(seed, dtype=float)
+        for k in grasp.fingers:
+            if targets[k, 2] < zmin:
+                return None
+            res = self.robot._ik_one(int(k), targets[k], q[3 * k : 3 * k + 3], 1e-6)
+            if not res.success:
+                return None
+            q[3 * k : 3 * k + 3] = res.q
+        if self.collision.in_collision(q, pose, allowed=self.allowed_pairs(grasp.active)):
+            return None
+        return q
+
+    # -------------------------------------------------------------- sampling
+    def sample(
+        self, object_pose: Pose, q_current, rng=0, budget: float | None = None, goal_pose: Pose | None = None
+    ) -> Iterator[Grasp]:
+        """Yield feasible grasps of the object at ``object_pose``.
+
+        The heuristic sets come first, then batches of ``n_random`` random
+        contact sets; within each batch the grasps are yielded in score order
+        (see the module docstring). Stops when ``budget`` seconds (default
+        ``options.budget``) have passed or after ``options.max_batches`` batches.
+
+        Args:
+            object_pose: the object's pose (its centre inside the arena).
+            q_current: (9,) current joint configuration [rad]; the IK seed and the score's reference.
+            rng: ``numpy.random.Generator`` or int seed.
+            goal_pose: when given, only grasps that also hold the object at
+                ``goal_pose`` are yielded (IK seeded from the grasp, collision-free
+                there too), and the score adds the joint motion between the two
+                configurations.
+        """
+        self.check_pose(object_pose)
+        if goal_pose is not None:
+            self.check_pose(goal_pose)
+        q0 = self.robot._q(q_current, "q_current").copy()
+        rng = as_rng(rng)
+        budget = self.options.budget if budget is None else float(budget)
+        if not (math.isfinite(budget) and budget > 0):
+            raise InvalidInputError(f"budget must be finite and > 0 s, got {budget!r}")
+        deadline = time.perf_counter() + budget
+        batches = []
+        if goal_pose is not None:
+            # Rotation from the start to the goal, as an axis in the object frame.
+            R_rel = object_pose.rotation.T @ goal_pose.rotation
+            w = np.array([R_rel[2, 1] - R_rel[1, 2], R_rel[0, 2] - R_rel[2, 0], R_rel[1, 0] - R_rel[0, 1]])
+            sets = axis_contacts(self.obj, w, self.edge_margin)
+            if sets:
+                batches.append(("axis", sets))
+        if self.options.use_heuristics:
+            batches.append(("heuristic", self._heuristics))
+        for b in range(self.options.max_batches + 1):
+            if b < len(batches):
+                source, sets = batches[b]
+            else:
+                source, sets = "random", self._random_sets(rng)
+            for grasp in self._batch(sets, source, object_pose, q0, deadline, goal_pose):
+                yield grasp
+            if time.perf_counter() > deadline or b >= self.options.max_batches:
+                return
+
+    def _random_sets(self, rng) -> list:
+        out = []
+        for _ in range(self.options.n_random):
+            pts, outward, _ = self.obj.sample_surface(3, rng, self.edge_margin)
+            out.append((pts, -outward))
+        return out
+
+    def _batch(self, sets, source, pose, q0, deadline, goal_pose=None) -> Iterator[Grasp]:
+        opts = self.options
+        R, p = pose.rotation, pose.position
+        cands = []
+        for s, (pts, inward) in enumerate(sets):
+            local = pts - inward * self.tip_radius
+            targets = local @ R.T + p
+            goal_targets = None if goal_pose is None else local @ goal_pose.rotation.T + goal_pose.position
+            # IK of every contact for every finger, shared by the assignments (at the goal seeded from the start).
+            sol, gsol = {}, {}
+            for c in range(3):
+                for k in range(3):
+                    r = self.robot._ik_one(k, targets[c], q0[3 * k : 3 * k + 3], 1e-6)
+                    sol[c, k] = r.q if r.success else None
+                    if goal_targets is not None and r.success:
+                        rg = self.robot._ik_one(k, goal_targets[c], r.q, 1e-6)
+                        gsol[c, k] = rg.q if rg.success else None
+            if goal_pose is not None:  # a finger only counts where it holds at both poses
+                sol = {key: (v if gsol.get(key) is not None else None) for key, v in sol.items()}
+            for perm in _PERMS:  # perm[k] = contact held by finger k
+                qs = [sol[perm[k], k] for k in range(3)]
+                if all(x is not None for x in qs):
+                    q = np.concatenate(qs)
+                    score = float(np.linalg.norm(q - q0))
+                    if goal_pose is not None:
+                        score += float(np.linalg.norm(np.concatenate([gsol[perm[k], k] for k in range(3)]) - q))
+                    cands.append((score, s, perm, (True, True, True), q))
+                if opts.allow_partial:
+                    for drop in range(3):
+                        keep = [k for k in range(3) if k != drop]
+                        if any(qs[k] is None for k in keep):
+                            continue
+                        a, b = (perm[k] for k in keep)
+                        if inward[a] @ inward[b] > -0.9:
+                            continue
+                        q = q0.copy()
+                        for k in keep:
+                            q[3 * k : 3 * k + 3] = qs[k]
+                        active = tuple(k != drop for k in range(3))
+                        score = float(np.linalg.norm(q - q0)) + opts.partial_penalty
+                        if goal_pose is not None:
+                            score += float(np.sqrt(sum(np.sum((gsol[perm[k], k] - qs[k]) ** 2) for k in keep)))
+                        cands.append((score, s, perm, active, q))
+        cands.sort(key=lambda c: c[0])
+        closure = {}
+        zmin = self.tip_radius - opts.floor_tolerance
+        seen = set()
+        for score, s, perm, active, q in cands:
+            if time.perf_counter() > deadline:
+                return
+            pts, inward = sets[s]
+            act = np.array(active)
+            rows = np.array(perm)
+            points, normals = pts[rows], inward[rows]
+            key = (s, tuple(rows[act]), active)
+            if key in seen:
+                continue
+            seen.add(key)
+            targets = (points - normals * self.tip_radius) @ R.T + p
+            if np.any(targets[act, 2] < zmin):
+                continue
+            if all(active) and opts.require_force_closure:
+                if s not in closure:
+                    closure[s] = is_force_closure(pts, inward, self.obj.friction)
+                if not closure[s]:
+                    continue
+            if self.collision.in_collision(q, pose, allowed=self.allowed_pairs(act)):
+                continue
+            grasp = Grasp(points, normals, act, self.obj, self.tip_radius, q, score, source)
+            if goal_pose is not None and self.realise(grasp, goal_pose, q) is None:
+                continue
+            yield grasp

@@ -1,0 +1,474 @@
+"""The grasp-planning loop: grasps in score order, an RRT over object poses for each.
+
+``plan(state, goal)`` samples grasps of the object at its current pose
+(:class:`~rrc_opt.grasp.GraspSampler`), and for each searches a path of object
+poses to the goal along which that grasp stays feasible
+(:func:`~rrc_opt.traj.rrt.plan_rrt`). The goal region grows with each grasp
+tried, geometrically from ``tolerance_min`` to ``tolerance_max`` (in RRC cost
+units) over ``max_attempts`` grasps, as in the RRC 2020 system. The first path
+found is shortcut and returned.
+
+Goal orientation: levels 1-3 ignore it; the object keeps its start orientation
+and the search runs over positions only. Level 4 plans to the goal
+orientation; for the cuboid, whose rotation about the long axis is free, to the
+goal orientation turned about its long axis to be nearest the start.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import InvalidInputError
+from .grasp.grasp import Grasp
+from .grasp.sampler import GraspOptions, GraspSampler
+from .model.collision import CollisionModel
+from .model.objects import ObjectSpec
+from .model.trifinger import TriFinger
+from .task import ARENA_RADIUS, MAX_HEIGHT, Goal, Pose, State, as_rng, quat_to_matrix
+from .traj import se3
+from .traj.optimize import OptOptions, TrajectoryOptimizer, resample
+from .traj.rrt import PoseChecker, RRTOptions, path_length, plan_rrt, shortcut
+
+__all__ = ["Plan", "PlanOptions", "Planner", "plan", "goal_cost_function", "STATUSES", "MODES", "PRODUCERS"]
+
+logger = logging.getLogger(__name__)
+logger.addHandler(logging.NullHandler())
+
+STATUSES = ("success", "no_feasible_grasp", "budget_exceeded", "goal_not_reached", "start_infeasible")
+MODES = ("opt_first", "rrt_then_opt", "rrt_only")
+PRODUCERS = ("opt", "rrt+opt", "rrt")
+"""What produced a plan's path: the optimisation from a straight line, the optimised RRT path, the RRT path."""
+
+
+@dataclass(frozen=True)
+class PlanOptions:
+    """Options of :func:`plan` (validated when built).
+
+    Attributes:
+        budget: wall-time limit of the whole loop [s]. Building an optimisation problem on its first
+            use (about a second, once per process; see :meth:`Planner.prepare`) is not counted.
+        grasp_share: share of the budget for sampling grasps; grasps that also hold
+            at the goal (IK and collision-free there) are tried first.
+        max_attempts: grasps tried at most.
+        tolerance_min, tolerance_max: goal-region size for the first and the last attempt [RRC cost].
+        seed: seed of the loop's random generator (same seed, same plan, budgets permitting).
+        rrt: :class:`~rrc_opt.traj.rrt.RRTOptions` (its ``budget`` caps each search).
+        grasp: :class:`~rrc_opt.grasp.GraspOptions`.
+        mode: ``"opt_first"`` (for each grasp, optimise a straight-line guess first;
+            RRT + optimisation when that fails), ``"rrt_then_opt"`` (RRT, shortcut,
+            optimise) or ``"rrt_only"`` (RRT and shortcut).
+        optimize: :class:`~rrc_opt.traj.optimize.OptOptions`.
+    """
+
+    budget: float = 1.0
+    grasp_share: float = 0.2
+    max_attempts: int = 10
+    tolerance_min: float = 0.01
+    tolerance_max: float = 0.73
+    seed: int = 0
+    rrt: RRTOptions = field(default_factory=RRTOptions)
+    grasp: GraspOptions = field(default_factory=GraspOptions)
+    mode: str = "opt_first"
+    optimize: OptOptions = field(default_factory=OptOptions)
+
+    def __post_init__(self):
+        if self.mode not in MODES:
+            raise InvalidInputError(f"mode must be one of {MODES}, got {self.mode!r}")
+        if not isinstance(self.optimize, OptOptions):
+            raise InvalidInputError(f"optimize must be OptOptions, got {type(self.optimize).__name__}")
+        if not (isinstance(self.budget, (int, float)) and math.isfinite(self.budget) and self.budget > 0):
+            raise InvalidInputError(f"budget must be finite and > 0 s, got {self.budget!r}")
+        if not 0.0 < self.grasp_share <= 1.0:
+            raise InvalidInputError(f"grasp_share must lie in (0, 1], got {self.grasp_share!r}")
+        if int(self.max_attempts) != self.max_attempts or self.max_attempts < 1:
+            raise InvalidInputError(f"max_attempts must be an integer >= 1, got {self.max_attempts!r}")
+        if not (0 < self.tolerance_min <= self.tolerance_max and math.isfinite(self.tolerance_max)):
+            raise InvalidInputError(
+                f"need 0 < tolerance_min <= tolerance_max, got {self.tolerance_min!r}, {self.tolerance_max!r}"
+            )
+        if not isinstance(self.rrt, RRTOptions) or not isinstance(self.grasp, GraspOptions):
+            raise InvalidInputError("rrt must be RRTOptions and grasp GraspOptions")
+
+    def tolerance(self, attempt: int) -> float:
+        """Goal-region size [RRC cost] of attempt ``attempt`` (0-based)."""
+        if self.max_attempts == 1:
+            return self.tolerance_min
+        f = min(attempt, self.max_attempts - 1) / (self.max_attempts - 1)
+        return float(self.tolerance_min * (self.tolerance_max / self.tolerance_min) ** f)
+
+
+@dataclass
+class Plan:
+    """Result of :func:`plan`.
+
+    Attributes:
+        status: one of :data:`STATUSES`.
+        grasp: the grasp the path keeps (None when none was feasible).
+        positions (n, 3) [m], quaternions (n, 4) (x, y, z, w), joints (n, 9) [rad]:
+            the final path (optimised when the optimisation succeeded and passed
+            re-verification, else the shortcut RRT path), start first; consecutive
+            configurations differ by at most the joint step bound.
+        raw_positions, raw_quaternions, raw_joints: the shortcut RRT path (empty
+            when the optimisation from a straight line succeeded first).
+        produced_by: one of :data:`PRODUCERS` (empty on failure).
+        cost: RRC cost of the path's last pose. tolerance: goal region used.
+        stats: grasps tried, nodes, pose checks, wall time per stage [s].
+    """
+
+    status: str
+    grasp: Grasp | None = None
+    positions: np.ndarray = field(default_factory=lambda: np.empty((0, 3)))
+    quaternions: np.ndarray = field(default_factory=lambda: np.empty((0, 4)))
+    joints: np.ndarray = field(default_factory=lambda: np.empty((0, 9)))
+    raw_positions: np.ndarray = field(default_factory=lambda: np.empty((0, 3)))
+    raw_quaternions: np.ndarray = field(default_factory=lambda: np.empty((0, 4)))
+    raw_joints: np.ndarray = field(default_factory=lambda: np.empty((0, 9)))
+    cost: float = math.inf
+    tolerance: float = math.nan
+    stats: dict = field(default_factory=dict)
+    produced_by: str = ""
+
+    @property
+    def found(self) -> bool:
+        return self.status == "success"
+
+    @property
+    def poses(self) -> list[Pose]:
+        return [Pose(p, q) for p, q in zip(self.positions, self.quaternions)]
+
+    @property
+    def length(self) -> float:
+        """Path length in pose-distance units (:mod:`rrc_opt.traj.se3`)."""
+        return path_length(self.positions, self.quaternions)
+
+    def __repr__(self):
+        return (
+            f"Plan(status={self.status!r}, by={self.produced_by!r}, nodes={len(self.positions)}, cost={self.cost:.4f}, "
+            f"tolerance={self.tolerance:.4f}, time={self.stats.get('time_total', math.nan) * 1e3:.1f} ms)"
+        )
+
+
+def goal_cost_function(goal: Goal):
+    """A fast ``cost(position (3,), quaternion (4,)) -> float`` equal to :func:`~rrc_opt.evaluate_state`."""
+    g = goal.pose.position
+    gq = goal.pose.orientation
+    gx, gy, gz = (float(v) for v in g)
+    level4, long_axis = goal.level == 4, goal.obj.long_axis_cost
+    gaxis = quat_to_matrix(gq)[:, 1]
+
+    def cost(p, q) -> float:
+        pos = (math.hypot(p[0] - gx, p[1] - gy) / (2 * ARENA_RADIUS) + abs(p[2] - gz) / MAX_HEIGHT) / 2.0
+        if not level4:
+            return pos
+        if long_axis:
+            x, y, z, w = q
+            axis = (2 * (x * y - z * w), 1 - 2 * (x * x + z * z), 2 * (y * z + x * w))
+            c = axis[0] * gaxis[0] + axis[1] * gaxis[1] + axis[2] * gaxis[2]
+            ang = math.acos(max(-1.0, min(1.0, c)))
+        else:
+            ang = float(se3.rotation_angle(np.asarray(q), gq))
+        return (pos + ang / math.pi) / 2.0
+
+    return cost
+
+
+class Planner:
+    """Models and samplers for one object, built once and reused by :meth:`plan`."""
+
+    def __init__(self, obj, robot: TriFinger | None = None):
+        self.robot = robot or TriFinger.load()
+        self.collision = CollisionModel(self.robot, obj)
+        self.obj: ObjectSpec = self.collision.obj
+        self._samplers: dict = {}
+        self._optimizers: dict = {}
+
+    def optimizer(self, options: OptOptions) -> TrajectoryOptimizer:
+        o = self._optimizers.get(options)
+        if o is None:
+            o = self._optimizers[options] = TrajectoryOptimizer(self.robot, self.collision, options)
+        return o
+
+    def sampler(self, options: GraspOptions) -> GraspSampler:
+        s = self._samplers.get(options)
+        if s is None:
+            s = self._samplers[options] = GraspSampler(self.robot, self.obj, options, self.collision)
+        return s
+
+    # ----------------------------------------------------------------- checks
+    def object_ok(self, p, R, tol: float = 0.0) -> bool:
+        """The object at (p, R) is inside the arena, on or above the floor (to ``tol`` [m] + 1 µm) and
+        below the height limit."""
+        C = self.obj.corners @ R.T + p
+        return bool(
+            C[:, 2].min() >= -1e-6 - tol
+            and np.max(C[:, 0] ** 2 + C[:, 1] ** 2) <= ARENA_RADIUS**2
+            and p[2] <= MAX_HEIGHT + 1e-9
+        )
+
+    def _goal_target(self, goal: Goal, start: Pose):
+        if goal.level != 4:
+            return goal.pose.position.copy(), start.orientation.copy()
+        if not goal.obj.long_axis_cost:
+            return goal.pose.position.copy(), goal.pose.orientation.copy()
+        # Turn the goal about its long (y) axis to the orientation nearest the start.
+        th = np.linspace(-np.pi, np.pi, 361)[:-1]
+        spin = np.stack([np.zeros_like(th), np.sin(th / 2), np.zeros_like(th), np.cos(th / 2)], axis=1)
+        cands = _quat_mul(goal.pose.orientation, spin)
+        best = cands[np.argmin(se3.rotation_angle(cands, start.orientation))]
+        return goal.pose.position.copy(), best
+
+    def _pose_sampler(self, goal: Goal, start: Pose, target_q: np.ndarray):
+        r_max = ARENA_RADIUS - float(np.min(self.obj.half_size))
+        z_lo, z_hi = self.obj.min_height, MAX_HEIGHT
+        q_start = start.orientation
+
+        def sample(rng):
+            r = r_max * math.sqrt(rng.random())
+            th = rng.uniform(0, 2 * math.pi)
+            p = np.array([r * math.cos(th), r * math.sin(th), rng.uniform(z_lo, z_hi)])
+            if goal.level != 4:
+                return p, q_start
+            if rng.random() < 0.5:
+                return p, se3.random_quaternions(rng, 1)[0]
+            base = se3.slerp(q_start, target_q, rng.random())
+            v = rng.normal(size=3)
+            v *= rng.uniform(0, 0.3) / np.linalg.norm(v)
+            a = np.linalg.norm(v)
+            dq = np.concatenate([np.sin(a / 2) * v / a, [np.cos(a / 2)]])
+            return p, _quat_mul(dq, base[None])[0]
+
+        return sample
+
+    # ------------------------------------------------------------------- plan
+    def plan(self, state: State, goal: Goal, options: PlanOptions | None = None) -> Plan:
+        """Run the grasp-planning loop (see the module docstring)."""
+        options = options or PlanOptions()
+        if not isinstance(options, PlanOptions):
+            raise InvalidInputError(f"options must be PlanOptions, got {type(options).__name__}")
+        if not isinstance(state, State) or not isinstance(goal, Goal):
+            raise InvalidInputError("plan needs a State and a Goal")
+        if goal.obj != self.obj or state.obj != self.obj:
+            raise InvalidInputError(f"this planner is for the {self.obj.name}; got state {state.obj.name}, goal {goal.obj.name}")
+        t0 = time.perf_counter()
+        deadline = t0 + options.budget
+        rng = as_rng(options.seed)
+        start = state.object_pose
+        stats = {"grasps_tried": 0, "nodes": 0, "checks": 0, "time_grasp": 0.0, "time_rrt": 0.0, "time_shortcut": 0.0,
+                 "time_opt": 0.0, "opt_runs": 0, "opt_iterations": 0, "opt_status": [], "opt_fallback": [],
+                 "planner": options.rrt.planner, "mode": options.mode}
+
+        def done(plan: Plan) -> Plan:
+            stats["time_total"] = time.perf_counter() - t0
+            plan.stats = stats
+            logger.info("plan: %r", plan)
+            return plan
+
+        if not self.object_ok(start.position, start.rotation):
+            return done(Plan("start_infeasible"))
+        cost = goal_cost_function(goal)
+        target = self._goal_target(goal, start)
+        sample_pose = self._pose_sampler(goal, start, target[1])
+        sampler = self.sampler(options.grasp)
+        kind = "position" if goal.level != 4 else ("long_axis" if goal.obj.long_axis_cost else "orientation")
+        best: Plan | None = None
+        for attempt, grasp in enumerate(self._grasps(sampler, state, target, options, t0, stats)):
+            if attempt >= options.max_attempts or time.perf_counter() >= deadline:
+                break
+            stats["grasps_tried"] += 1
+            tol = options.tolerance(attempt)
+            checker = PoseChecker(self._realiser(sampler, grasp), options.rrt.max_joint_step, options.rrt.edge_resolution)
+            opt_time = deadline - time.perf_counter() >= options.optimize.max_time
+            if options.mode == "opt_first" and opt_time:
+                guess = self._straight_guess(sampler, grasp, start, target, options)
+                deadline += self._build(len(guess[0]), options, stats)
+                P, Q, J = self._optimise(sampler, grasp, guess, target, kind, tol, cost, options, stats)
+                if P is not None:
+                    return done(Plan("success", grasp, P, Q, J, cost=cost(P[-1], Q[-1]), tolerance=tol, produced_by="opt"))
+            tr = time.perf_counter()
+            res = plan_rrt(checker, (start.position, start.orientation, grasp.q), target, cost, tol, sample_pose,
+                           rng, options.rrt, deadline)
+            stats["time_rrt"] += time.perf_counter() - tr
+            stats["nodes"] += res.nodes
+            stats["checks"] += res.checks
+            if res.found:
+                ts = time.perf_counter()
+                n0 = checker.checks
+                P, Q, J = shortcut(checker, res.positions, res.quaternions, res.joints, options.rrt.n_shortcuts, rng)
+                stats["time_shortcut"] += time.perf_counter() - ts
+                stats["checks"] += checker.checks - n0
+                plan = Plan("success", grasp, P, Q, J, P, Q, J, cost(P[-1], Q[-1]), tol, produced_by="rrt")
+                if options.mode != "rrt_only" and deadline - time.perf_counter() < options.optimize.max_time:
+                    stats["opt_fallback"].append("skipped: budget")
+                elif options.mode != "rrt_only":
+                    n = self.optimizer(options.optimize).n_knots(path_length(P, Q))
+                    deadline += self._build(n, options, stats)
+                    Po, Qo, Jo = self._optimise(sampler, grasp, resample(P, Q, J, n), target, kind, tol, cost, options, stats)
+                    if Po is not None:
+                        plan.positions, plan.quaternions, plan.joints = Po, Qo, Jo
+                        plan.cost, plan.produced_by = cost(Po[-1], Qo[-1]), "rrt+opt"
+                return done(plan)
+            if best is None or res.cost < best.cost:
+                best = Plan("goal_not_reached", grasp, res.positions, res.quaternions, res.joints,
+                            res.positions, res.quaternions, res.joints, res.cost, tol)
+        if best is None:
+            status = "budget_exceeded" if time.perf_counter() >= deadline else "no_feasible_grasp"
+            return done(Plan(status))
+        if time.perf_counter() >= deadline:
+            best.status = "budget_exceeded"
+        return done(best)
+
+    # ----------------------------------------------------------- optimisation
+    def prepare(self, options: PlanOptions | None = None) -> None:
+        """Build the trajectory-optimisation problems ahead (a one-time cost of a few seconds that
+        :meth:`plan` otherwise pays on first use, outside its budget)."""
+        self.optimizer((options or PlanOptions()).optimize).prepare()
+
+    def _build(self, n: int, options: PlanOptions, stats: dict) -> float:
+        """Build the ``n``-knot problem if needed; its build time [s] (not counted in the budget)."""
+        opt = self.optimizer(options.optimize)
+        if opt.is_built(n):
+            return 0.0
+        t = time.perf_counter()
+        opt.problem(n)
+        dt = time.perf_counter() - t
+        stats["time_build"] = stats.get("time_build", 0.0) + dt
+        return dt
+
+    def _straight_guess(self, sampler: GraspSampler, grasp: Grasp, start: Pose, target, options: PlanOptions):
+        """Knots on the straight line (slerp in rotation) from the start to the goal target, joints by IK
+        seeded along the line (an unreachable knot repeats the previous configuration)."""
+        opt = self.optimizer(options.optimize)
+        n = opt.n_knots(se3.distance(start.position, start.orientation, *target))
+        P, Q = se3.interpolate(start.position, start.orientation, target[0], target[1], np.linspace(0.0, 1.0, n))
+        J = np.empty((n, 9))
+        J[0] = grasp.q
+        for i in range(1, n):
+            tips = grasp.tip_targets(Pose(P[i], Q[i]))
+            J[i] = self.robot.ik(tips, seed=J[i - 1], active=grasp.active).q
+        return P, Q, J
+
+    def _optimise(self, sampler, grasp, guess, target, kind, tol, cost, options, stats):
+        """Optimise ``guess``; the result only when it converged, ends within ``tol`` and passes re-verification."""
+        opt = self.optimizer(options.optimize)
+        # Goal region in position and angle such that the RRC cost stays within tol (see PlanOptions).
+        eps_p = tol / _POSITION_COST_GAIN
+        eps_a = tol * math.pi
+        res = opt.solve(guess, grasp.points - grasp.normals * grasp.tip_radius, grasp.active, target, kind, eps_p, eps_a)
+        stats["time_opt"] += res.solve_time
+        stats["opt_runs"] += 1
+        stats["opt_iterations"] += res.iterations
+        stats["opt_status"].append(res.status)
+        if not res.ok:
+            stats["opt_fallback"].append(f"solver: {res.status}")
+            return None, None, None
+        P, Q, J = res.positions, res.quaternions, res.joints
+        if cost(P[-1], Q[-1]) > tol + 1e-9:
+            stats["opt_fallback"].append("end outside the goal region")
+            return None, None, None
+        reason = self.verify_path(sampler, grasp, P, Q, J, options.optimize.max_joint_step)
+        if reason:
+            stats["opt_fallback"].append(f"re-verification: {reason}")
+            logger.info("optimised path failed re-verification (%s); keeping the RRT path", reason)
+            return None, None, None
+        return P, Q, J
+
+    def verify_path(self, sampler: GraspSampler, grasp: Grasp, P, Q, J, max_step: float, substeps: int = 4,
+                    max_drift: float = 1e-3) -> str:
+        """Check a path with Coal: "" when every knot holds the grasp collision-free (floor, arena,
+        fingers) and the linear joint interpolation between knots keeps the contacts within ``max_drift``
+        [m] and collision-free; else the reason."""
+        allowed = sampler.allowed_pairs(grasp.active)
+        act = grasp.active
+        zmin = sampler.tip_radius - sampler.options.floor_tolerance
+        if np.any(np.abs(np.diff(J, axis=0)) > max_step + 1e-9):
+            return "joint step"
+        if np.any(J < self.robot.lower - 1e-9) or np.any(J > self.robot.upper + 1e-9):
+            return "joint limits"
+        for i in range(len(P)):
+            for t in (np.arange(substeps) / substeps if i + 1 < len(P) else (0.0,)):
+                if t == 0.0:
+                    p, q, j = P[i], Q[i], J[i]
+                else:
+                    Pi, Qi = se3.interpolate(P[i], Q[i], P[i + 1], Q[i + 1], [t])
+                    p, q, j = Pi[0], Qi[0], (1 - t) * J[i] + t * J[i + 1]
+                pose = Pose(p, q)
+                # Between knots the object may dip by the interpolation's chord error (< 1 mm).
+                if not self.object_ok(p, pose.rotation, 0.0 if t == 0.0 else 1e-3):
+                    return "object outside the workspace"
+                targets = grasp.tip_targets(pose)
+                tips = self.robot.fingertip_positions(j)
+                if np.max(np.linalg.norm(tips[act] - targets[act], axis=1)) > max_drift:
+                    return "contact drift"
+                if np.any(tips[act, 2] < zmin):
+                    return "fingertip below the floor"
+                if self.collision.in_collision(j, pose, allowed=allowed):
+                    pairs = self.collision.colliding_pairs(j, pose, allowed=allowed)
+                    return f"collision {pairs} at knot {i + t:.2f}"
+        return ""
+
+    def _grasps(self, sampler: GraspSampler, state: State, target, options: PlanOptions, t0: float, stats: dict):
+        """Grasps to try, in order: those that also hold the object at the goal target (score order), found
+        within ``grasp_share`` of the budget, then grasps at the start alone."""
+        rng = as_rng(options.seed + 1)
+        goal_pose = Pose(*target)
+        streams = []
+        if self.object_ok(goal_pose.position, goal_pose.rotation):
+            streams.append(goal_pose)
+        streams.append(None)
+        for g in streams:
+            until = t0 + options.grasp_share * options.budget if g is not None else t0 + options.budget
+            budget = until - time.perf_counter()
+            if budget <= 0:
+                continue
+            stream = sampler.sample(state.object_pose, state.q, rng, budget=budget, goal_pose=g)
+            while True:
+                tg = time.perf_counter()
+                grasp = next(stream, None)
+                stats["time_grasp"] += time.perf_counter() - tg
+                if grasp is None:
+                    break
+                stats["grasps_sampled"] = stats.get("grasps_sampled", 0) + 1
+                yield grasp
+
+    def _realiser(self, sampler: GraspSampler, grasp: Grasp):
+        def realise(p, q, seed):
+            R = quat_to_matrix(q)
+            if not self.object_ok(p, R):
+                return None
+            return sampler.realise(grasp, Pose(p, q), seed)
+
+        return realise
+
+
+def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product a * b of (x, y, z, w) quaternions; ``a`` (4,), ``b`` (m, 4) -> (m, 4)."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b[:, 0], b[:, 1], b[:, 2], b[:, 3]
+    return np.stack(
+        [aw * bx + ax * bw + ay * bz - az * by,
+         aw * by - ax * bz + ay * bw + az * bx,
+         aw * bz + ax * by - ay * bx + az * bw,
+         aw * bw - ax * bx - ay * by - az * bz],
+        axis=1,
+    )
+
+
+# max over directions of the RRC position cost per metre of position error: sqrt(1/0.39^2 + 1/0.1^2) / 2
+_POSITION_COST_GAIN = math.hypot(1 / (2 * ARENA_RADIUS), 1 / MAX_HEIGHT) / 2
+
+_PLANNER_CACHE: dict = {}
+
+
+def plan(state: State, goal: Goal, *, options: PlanOptions | None = None) -> Plan:
+    """Plan a grasp and a path of object poses from ``state`` to ``goal`` (models cached per object)."""
+    if not isinstance(goal, Goal):
+        raise InvalidInputError(f"goal must be a Goal, got {type(goal).__name__}")
+    planner = _PLANNER_CACHE.get(goal.obj)
+    if planner is None:
+        planner = _PLANNER_CACHE[goal.obj] = Planner(goal.obj)
+    return planner.plan(state, goal, options)

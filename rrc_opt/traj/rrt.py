@@ -1,0 +1,273 @@
+"""RRT over object poses that keeps a grasp feasible.
+
+Every node is an object pose with the joint configuration that holds the grasp
+there, found by IK seeded from its parent (joint continuity: consecutive
+configurations differ by at most ``max_joint_step`` per joint). Edges are
+checked at poses no farther apart than ``edge_resolution`` (pose distance, see
+:mod:`rrc_opt.traj.se3`). Two variants: ``"rrt"`` (goal-biased, one step per
+iteration) and ``"rrt_connect"`` (goal-biased, greedy: steps towards each
+sample until blocked).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from ..errors import InvalidInputError
+from . import se3
+
+__all__ = ["RRTOptions", "RRTResult", "PoseChecker", "plan_rrt", "shortcut", "path_length", "PLANNERS"]
+
+logger = logging.getLogger(__name__)
+logger.addHandler(logging.NullHandler())
+
+PLANNERS = ("rrt", "rrt_connect")
+
+
+@dataclass(frozen=True)
+class RRTOptions:
+    """Options of :func:`plan_rrt` (validated when built).
+
+    Attributes:
+        planner: one of :data:`PLANNERS`.
+        step_position: largest position step between nodes [m].
+        step_rotation: largest rotation step between nodes [rad].
+        goal_bias: probability of steering towards the goal.
+        edge_resolution: largest pose distance between checked poses on an edge.
+        max_joint_step: largest joint change between consecutive checked poses [rad].
+        max_nodes: tree size limit.
+        budget: time limit of one search [s].
+        n_shortcuts: random shortcut attempts after a path is found.
+    """
+
+    planner: str = "rrt_connect"
+    step_position: float = 0.009
+    step_rotation: float = 0.03
+    goal_bias: float = 0.66
+    edge_resolution: float = 0.01
+    max_joint_step: float = 0.2
+    max_nodes: int = 3000
+    budget: float = 0.15
+    n_shortcuts: int = 20
+
+    def __post_init__(self):
+        if self.planner not in PLANNERS:
+            raise InvalidInputError(f"planner must be one of {PLANNERS}, got {self.planner!r}")
+        for name in ("step_position", "step_rotation", "edge_resolution", "max_joint_step", "budget"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise InvalidInputError(f"{name} must be finite and > 0, got {v!r}")
+        if not 0.0 <= self.goal_bias <= 1.0:
+            raise InvalidInputError(f"goal_bias must lie in [0, 1], got {self.goal_bias!r}")
+        for name in ("max_nodes", "n_shortcuts"):
+            v = getattr(self, name)
+            if int(v) != v or v < (1 if name == "max_nodes" else 0):
+                raise InvalidInputError(f"{name} must be a non-negative integer (max_nodes >= 1), got {v!r}")
+
+
+class PoseChecker:
+    """Feasibility of object poses under a grasp, with counters.
+
+    Args:
+        realise: ``realise(position (3,), quaternion (4,), seed q (9,)) -> q (9,) or None``.
+        max_joint_step: largest joint change [rad] allowed from the seed.
+        edge_resolution: largest pose distance between checked poses on an edge.
+    """
+
+    def __init__(self, realise: Callable, max_joint_step: float, edge_resolution: float):
+        self._realise = realise
+        self.max_joint_step = max_joint_step
+        self.edge_resolution = edge_resolution
+        self.checks = 0
+
+    def pose(self, p, q, seed) -> np.ndarray | None:
+        """Joint configuration holding the grasp at (p, q), continuous from ``seed``; None when infeasible."""
+        self.checks += 1
+        j = self._realise(p, q, seed)
+        if j is None or np.max(np.abs(j - seed)) > self.max_joint_step:
+            return None
+        return j
+
+    def edge(self, p0, q0, j0, p1, q1) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """Check the segment from (p0, q0) held by ``j0`` to (p1, q1).
+
+        Returns the checked poses after the start (positions (m, 3), quaternions
+        (m, 4), joints (m, 9)), the last one at (p1, q1), or None when any is infeasible.
+        """
+        d = se3.distance(p0, q0, p1, q1)
+        m = max(1, int(math.ceil(d / self.edge_resolution - 1e-9)))
+        P, Q = se3.interpolate(p0, q0, p1, q1, np.arange(1, m + 1) / m)
+        J = np.empty((m, 9))
+        seed = j0
+        for i in range(m):
+            j = self.pose(P[i], Q[i], seed)
+            if j is None:
+                return None
+            J[i] = seed = j
+        return P, Q, J
+
+
+@dataclass
+class RRTResult:
+    """Outcome of one RRT search.
+
+    Attributes:
+        found: a node reached the goal region.
+        positions (n, 3), quaternions (n, 4), joints (n, 9): the path from the
+            start to the goal node (or to the node nearest the goal when not found).
+        cost: goal cost of the last node.
+        nodes: tree size. checks: poses checked. time: wall time [s].
+    """
+
+    found: bool
+    positions: np.ndarray
+    quaternions: np.ndarray
+    joints: np.ndarray
+    cost: float
+    nodes: int
+    checks: int
+    time: float
+    iterations: int = 0
+    stats: dict = field(default_factory=dict)
+
+
+class _Tree:
+    def __init__(self, capacity: int):
+        self.P = np.empty((capacity, 3))
+        self.Q = np.empty((capacity, 4))
+        self.J = np.empty((capacity, 9))
+        self.parent = np.full(capacity, -1, dtype=int)
+        self.cost = np.empty(capacity)
+        self.n = 0
+
+    def add(self, p, q, j, parent, cost) -> int:
+        i = self.n
+        self.P[i], self.Q[i], self.J[i], self.parent[i], self.cost[i] = p, q, j, parent, cost
+        self.n += 1
+        return i
+
+    def nearest(self, p, q) -> int:
+        n = self.n
+        return int(np.argmin(se3.distances_to(self.P[:n], self.Q[:n], p, q)))
+
+    def path(self, i: int):
+        idx = []
+        while i >= 0:
+            idx.append(i)
+            i = self.parent[i]
+        idx = idx[::-1]
+        return self.P[idx].copy(), self.Q[idx].copy(), self.J[idx].copy()
+
+
+def plan_rrt(
+    checker: PoseChecker,
+    start: tuple[np.ndarray, np.ndarray, np.ndarray],
+    goal: tuple[np.ndarray, np.ndarray],
+    cost: Callable[[np.ndarray, np.ndarray], float],
+    tolerance: float,
+    sample: Callable[[np.random.Generator], tuple[np.ndarray, np.ndarray]],
+    rng: np.random.Generator,
+    options: RRTOptions,
+    deadline: float | None = None,
+) -> RRTResult:
+    """Search a path of object poses from ``start`` into the goal region ``cost <= tolerance``.
+
+    Args:
+        checker: feasibility of poses and edges.
+        start: (position (3,), quaternion (4,), joints (9,)) of the start; must be feasible.
+        goal: (position, quaternion) to steer towards with probability ``goal_bias``.
+        cost: ``cost(position, quaternion)``, the goal cost of a pose.
+        tolerance: the goal region's size in cost units.
+        sample: draws a random (position, quaternion) from the free space.
+        rng: random generator.
+        options: :class:`RRTOptions`.
+        deadline: ``time.perf_counter()`` value to stop at (default: now + options.budget).
+    """
+    t0 = time.perf_counter()
+    deadline = t0 + options.budget if deadline is None else min(deadline, t0 + options.budget)
+    checks0 = checker.checks
+    tree = _Tree(options.max_nodes)
+    p0, q0, j0 = start
+    best = tree.add(p0, q0, j0, -1, cost(p0, q0))
+    if tree.cost[best] <= tolerance:
+        return _result(tree, best, True, checker.checks - checks0, t0, 0)
+    gp, gq = goal
+    connect = options.planner == "rrt_connect"
+    sp, sr = options.step_position, options.step_rotation
+    it = 0
+    while tree.n < options.max_nodes and time.perf_counter() < deadline:
+        it += 1
+        tp, tq = (gp, gq) if rng.random() < options.goal_bias else sample(rng)
+        i = tree.nearest(tp, tq)
+        while True:
+            p, q = tree.P[i], tree.Q[i]
+            dpos = float(np.linalg.norm(tp - p))
+            ang = float(se3.rotation_angle(q, tq))
+            k = max(dpos / sp, ang / sr)
+            if k < 1e-9:
+                break
+            t = min(1.0, 1.0 / k)
+            P, Q = se3.interpolate(p, q, tp, tq, [t])
+            e = checker.edge(p, q, tree.J[i], P[0], Q[0])
+            if e is None:
+                break
+            c = cost(P[0], Q[0])
+            i = tree.add(P[0], Q[0], e[2][-1], i, c)
+            if c < tree.cost[best]:
+                best = i
+            if c <= tolerance:
+                return _result(tree, i, True, checker.checks - checks0, t0, it)
+            if not connect or t >= 1.0 or tree.n >= options.max_nodes or time.perf_counter() >= deadline:
+                break
+    return _result(tree, best, False, checker.checks - checks0, t0, it)
+
+
+def _result(tree: _Tree, i: int, found: bool, checks: int, t0: float, it: int) -> RRTResult:
+    P, Q, J = tree.path(i)
+    return RRTResult(found, P, Q, J, float(tree.cost[i]), tree.n, checks, time.perf_counter() - t0, it)
+
+
+def shortcut(checker: PoseChecker, P: np.ndarray, Q: np.ndarray, J: np.ndarray, n: int, rng: np.random.Generator):
+    """Random shortcutting: ``n`` attempts to replace a stretch of the path by a straight checked edge.
+
+    The path keeps checked poses no farther apart than the edge resolution, and
+    the end pose is kept. Returns the new (P, Q, J).
+    """
+    for _ in range(n):
+        m = len(P)
+        if m < 3:
+            break
+        a, b = sorted(rng.choice(m, size=2, replace=False))
+        if b - a < 2:
+            continue
+        old = path_length(P[a : b + 1], Q[a : b + 1])
+        new = se3.distance(P[a], Q[a], P[b], Q[b])
+        if new >= old - 1e-9:
+            continue
+        e = checker.edge(P[a], Q[a], J[a], P[b], Q[b])
+        if e is None:
+            continue
+        Pe, Qe, Je = e
+        # Keep continuity into the rest of the path from the new configuration at b.
+        if b + 1 < m and np.max(np.abs(J[b + 1] - Je[-1])) > checker.max_joint_step:
+            continue
+        P = np.concatenate([P[: a + 1], Pe, P[b + 1 :]])
+        Q = np.concatenate([Q[: a + 1], Qe, Q[b + 1 :]])
+        J = np.concatenate([J[: a + 1], Je, J[b + 1 :]])
+    return P, Q, J
+
+
+def path_length(P: np.ndarray, Q: np.ndarray) -> float:
+    """Path length in pose-distance units."""
+    if len(P) < 2:
+        return 0.0
+    dp = np.linalg.norm(np.diff(P, axis=0), axis=1) / se3.POSITION_SCALE
+    dr = se3.rotation_angle(Q[:-1], Q[1:]) / np.pi
+    return float(np.sum(dp + dr))
+

@@ -1,0 +1,96 @@
+import itertools
+
+import numpy as np
+import pytest
+
+from rrc_opt import CUBE, CUBOID, InvalidInputError, Pose, sample_initial_pose
+from rrc_opt.grasp.grasp import Grasp, contacts_from_fingertips
+from rrc_opt.grasp.sampler import GraspOptions, GraspSampler, heuristic_contacts
+from rrc_opt.task import ARENA_RADIUS
+
+from verify import force_closure_lp, verify_grasp_at
+
+
+@pytest.fixture(scope="module", params=["cube", "cuboid"])
+def sampler(request, robot):
+    return GraspSampler(robot, request.param)
+
+
+def test_heuristic_sets_are_on_the_surface_and_in_force_closure():
+    for obj in (CUBE, CUBOID):
+        sets = heuristic_contacts(obj)
+        assert len(sets) == (12 if obj is CUBE else 4)
+        for pts, inward in sets:
+            proj, outward = obj.project_to_surface(pts)
+            np.testing.assert_allclose(proj, pts, atol=1e-12)
+            np.testing.assert_allclose(outward, -inward)
+            assert force_closure_lp(pts, inward, obj.friction)
+
+
+def poses_for(obj, rng, n):
+    """Initial poses on every face, near the centre and near the arena edge."""
+    poses = [sample_initial_pose(obj, rng) for _ in range(n - n // 4)]
+    for _ in range(n // 4):  # near the edge
+        p = sample_initial_pose(obj, rng)
+        xy = p.position[:2] / max(np.linalg.norm(p.position[:2]), 1e-9)
+        r = ARENA_RADIUS - np.linalg.norm(obj.half_size) - rng.uniform(0.0, 0.01)
+        poses.append(Pose([xy[0] * r, xy[1] * r, p.position[2]], p.orientation))
+    return poses
+
+
+def test_sampled_grasps_pass_independent_checks(robot, sampler):
+    rng = np.random.default_rng(11)
+    obj = sampler.obj
+    found, partial, total = 0, 0, 0
+    faces_up = set()
+    for pose in poses_for(obj, rng, 200):
+        total += 1
+        grasps = list(itertools.islice(sampler.sample(pose, robot.default_q, rng, budget=0.5), 3))
+        if not grasps:
+            continue
+        found += 1
+        faces_up.add(int(np.argmax(np.abs(pose.rotation[2]))) * 2 + int(pose.rotation[2][np.argmax(np.abs(pose.rotation[2]))] < 0))
+        for g in grasps:
+            verify_grasp_at(robot, sampler.collision, g, g.q, pose)
+            if g.n_active == 3:
+                assert force_closure_lp(g.points, g.normals, obj.friction)
+            else:
+                partial += 1
+                a, b = g.normals[g.active]
+                assert a @ b < -0.9  # two fingers on opposite faces
+    print(f"{obj.name}: grasps found for {found}/{total} poses, {partial} partial grasps among those checked")
+    assert found / total >= 0.9
+    assert len(faces_up) == (6 if obj is CUBE else 4)
+
+
+def test_scores_ordered_within_heuristic_batch(robot, sampler):
+    pose = Pose([0.0, 0.0, sampler.obj.min_height])
+    grasps = list(sampler.sample(pose, robot.default_q, 0, budget=1.0))
+    heur = [g.score for g in grasps if g.source == "heuristic"]
+    assert heur and heur == sorted(heur)
+    for g in grasps[:5]:
+        np.testing.assert_allclose(g.score, np.linalg.norm(g.q - robot.default_q) + 3.0 * (3 - g.n_active))
+
+
+def test_contacts_from_fingertips_round_trip(robot, sampler):
+    pose = Pose([0.0, 0.0, sampler.obj.min_height])
+    g = next(sampler.sample(pose, robot.default_q, 0))
+    tips = robot.fingertip_positions(g.q)
+    back = contacts_from_fingertips(tips, pose, sampler.obj, sampler.tip_radius, g.active)
+    np.testing.assert_allclose(back.points[g.active], g.points[g.active], atol=1e-9)
+    np.testing.assert_allclose(back.normals[g.active], g.normals[g.active], atol=1e-12)
+
+
+def test_sampler_bad_input(robot, sampler):
+    with pytest.raises(InvalidInputError):
+        next(sampler.sample(Pose([0.3, 0.0, 0.05]), robot.default_q, 0))
+    with pytest.raises(InvalidInputError):
+        next(sampler.sample(Pose([0.0, 0.0, 0.05]), np.zeros(5), 0))
+    with pytest.raises(InvalidInputError):
+        next(sampler.sample(Pose([0.0, 0.0, 0.05]), robot.default_q, 0, budget=-1))
+    with pytest.raises(InvalidInputError):
+        GraspOptions(n_random=-2)
+    with pytest.raises(InvalidInputError):
+        Grasp(np.zeros((3, 3)), np.zeros((3, 3)), [True, True, True], "cube")
+    with pytest.raises(InvalidInputError):
+        Grasp(np.zeros((3, 3)), np.eye(3), [False, False, False], "cube")

@@ -1,0 +1,180 @@
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from rrc_opt import CUBE, CUBOID, Goal, InvalidInputError, Pose, State, evaluate_state, sample_goal
+from rrc_opt.grasp.sampler import GraspOptions
+from rrc_opt.planning import PlanOptions, Planner, goal_cost_function
+from rrc_opt.task import ARENA_RADIUS, resting_orientation
+from rrc_opt.traj import se3
+from rrc_opt.traj.rrt import RRTOptions
+
+from verify import box_distance, collision_free, tips_pinocchio
+
+
+@pytest.fixture(scope="module", params=["cube", "cuboid"])
+def planner(request, robot):
+    return Planner(request.param, robot)
+
+
+def problem(obj, level, seed, robot):
+    """A seeded problem: the object near the centre, on the floor, aligned with the goal for level 4."""
+    rng = np.random.default_rng(seed)
+    goal = sample_goal(level, obj, rng)
+    xy = rng.uniform(-0.02, 0.02, 2)
+    if level == 4:
+        q = resting_orientation(goal.pose.orientation, obj)
+    else:
+        q = Rotation.from_euler("z", rng.uniform(0, 2 * np.pi)).as_quat()
+    start = Pose([xy[0], xy[1], obj.min_height], q)
+    return State(robot.default_q, np.zeros(9), start, obj), goal
+
+
+def verify_path(robot, planner, plan, state, goal, substeps=4):
+    """Independent re-verification of a returned path (nodes and edges at a finer resolution)."""
+    obj = planner.obj
+    g = plan.grasp
+    P, Q, J = plan.positions, plan.quaternions, plan.joints
+    assert len(P) == len(Q) == len(J) >= 1
+    np.testing.assert_allclose(P[0], state.object_pose.position, atol=1e-12)
+    assert se3.rotation_angle(Q[0], state.object_pose.orientation) < 1e-9
+    np.testing.assert_allclose(J[0], g.q)
+    cost = evaluate_state(goal, Pose(P[-1], Q[-1]))
+    assert cost == pytest.approx(plan.cost, abs=1e-7)  # acos near 1 amplifies round-off
+    assert cost <= plan.tolerance + 1e-7
+    o = planner_options(plan)
+    max_step = o.rrt.max_joint_step if plan.produced_by == "rrt" else o.optimize.max_joint_step
+    assert np.all(np.abs(np.diff(J, axis=0)) <= max_step + 1e-12)
+    allowed = [(f"tip_{n}", o) for k, n in enumerate(("0", "120", "240")) if g.active[k] for o in ("object", "floor")]
+    worst_drift = 0.0
+    for i in range(len(P)):
+        ts = [0.0] if i == len(P) - 1 else np.arange(substeps) / substeps
+        for t in ts:
+            j = J[i] if t == 0 else (1 - t) * J[i] + t * J[i + 1]
+            if t == 0:
+                p, q = P[i], Q[i]
+            else:
+                Pi, Qi = se3.interpolate(P[i], Q[i], P[i + 1], Q[i + 1], [t])
+                p, q = Pi[0], Qi[0]
+            pose = Pose(p, q)
+            assert np.all(j >= robot.lower - 1e-9) and np.all(j <= robot.upper + 1e-9)
+            corners = pose.transform(obj.corners)
+            # At knots on or above the floor; between them within the interpolation's chord error.
+            assert corners[:, 2].min() >= (-1e-6 if t == 0 else -1e-3)
+            assert np.hypot(corners[:, 0], corners[:, 1]).max() <= ARENA_RADIUS + 1e-9
+            tips = tips_pinocchio(robot, j)
+            targets = g.tip_targets(pose)
+            drift = np.linalg.norm(tips[g.active] - targets[g.active], axis=1).max()
+            if t == 0:
+                assert drift < 1e-6  # nodes hold the grasp exactly
+                d = box_distance(tips[g.active], p, q, obj.half_size)
+                np.testing.assert_allclose(d, g.tip_radius, atol=1e-6)
+            worst_drift = max(worst_drift, drift)
+            ok, dist = collision_free(planner.collision, j, pose, allowed)
+            if t == 0:
+                assert ok, {k: v for k, v in dist.items() if v < 0}
+            else:
+                # Between nodes the joints are interpolated linearly: a small drift, still no real collision.
+                assert min(dist.values()) > -1e-3
+    assert worst_drift < 1e-3
+    return worst_drift
+
+
+_OPTIONS = {}
+
+
+def planner_options(plan):
+    return _OPTIONS[id(plan)]
+
+
+@pytest.mark.parametrize("mode", ["rrt_only", "opt_first"])
+@pytest.mark.parametrize("level", [2, 3, 4])
+def test_paths_pass_independent_verification(robot, planner, level, mode):
+    opts = PlanOptions(budget=5.0, seed=3, mode=mode)
+    found = 0
+    for seed in range(6):
+        state, goal = problem(planner.obj, level, seed, robot)
+        plan = planner.plan(state, goal, opts)
+        _OPTIONS[id(plan)] = opts
+        assert plan.status in ("success", "goal_not_reached", "budget_exceeded")
+        if plan.found:
+            found += 1
+            verify_path(robot, planner, plan, state, goal)
+            straight = se3.distance(plan.positions[0], plan.quaternions[0], plan.positions[-1], plan.quaternions[-1])
+            assert plan.length >= straight - 1e-9
+            if mode == "rrt_only":
+                assert plan.produced_by == "rrt" and len(plan.raw_positions) == len(plan.positions)
+            else:
+                assert plan.produced_by in ("opt", "rrt+opt", "rrt")
+                assert len(plan.stats["opt_status"]) >= 1
+    assert found >= 5
+
+
+def test_same_seed_same_plan(robot, planner):
+    state, goal = problem(planner.obj, 4, 1, robot)
+    opts = PlanOptions(budget=20.0, seed=5, rrt=RRTOptions(budget=10.0))
+    a = planner.plan(state, goal, opts)
+    b = planner.plan(state, goal, opts)
+    assert a.status == b.status
+    np.testing.assert_array_equal(a.positions, b.positions)
+    np.testing.assert_array_equal(a.joints, b.joints)
+    c = planner.plan(state, goal, PlanOptions(budget=20.0, seed=6, rrt=RRTOptions(budget=10.0)))
+    assert c.status in ("success", "goal_not_reached", "budget_exceeded")
+
+
+def test_unreachable_goal_fails_within_budget(robot):
+    # Turning the cube half a turn about the vertical while lifting it: beyond the reach of one grasp (the
+    # fingers' base joints span 1.33 rad, and the cube's cost has no symmetry), with a goal region far
+    # too small to settle for less.
+    planner = Planner(CUBE, robot)
+    state = State(robot.default_q, np.zeros(9), Pose([0.0, 0.0, CUBE.min_height]), CUBE)
+    goal = Goal(Pose([0.0, 0.0, 0.07], Rotation.from_euler("z", np.pi).as_quat()), 4, CUBE)
+    opts = PlanOptions(budget=0.3, tolerance_min=1e-6, tolerance_max=1e-6)
+    plan = planner.plan(state, goal, opts)
+    assert not plan.found
+    assert plan.status in ("budget_exceeded", "goal_not_reached")
+    assert plan.cost > 0.1
+    assert plan.stats["time_total"] - plan.stats.get("time_build", 0.0) < 0.3 + 0.2
+
+
+def test_no_grasp_is_a_status(robot, planner):
+    state, goal = problem(planner.obj, 3, 0, robot)
+    opts = PlanOptions(budget=0.3, grasp=GraspOptions(use_heuristics=False, n_random=0, max_batches=1))
+    plan = planner.plan(state, goal, opts)
+    assert plan.status == "no_feasible_grasp" and not plan.found and plan.grasp is None
+
+
+def test_start_infeasible_is_a_status(robot, planner):
+    obj = planner.obj
+    state = State(robot.default_q, np.zeros(9), Pose([0.0, 0.0, obj.min_height - 0.01]), obj)
+    plan = planner.plan(state, sample_goal(3, obj, 0), PlanOptions())
+    assert plan.status == "start_infeasible" and not plan.found
+
+
+def test_goal_cost_function_equals_evaluate_state(planner):
+    rng = np.random.default_rng(2)
+    for level in (1, 2, 3, 4):
+        goal = sample_goal(level, planner.obj, rng)
+        cost = goal_cost_function(goal)
+        for _ in range(100):
+            p = rng.uniform([-0.1, -0.1, 0.0], [0.1, 0.1, 0.1])
+            q = Rotation.random(random_state=rng).as_quat()
+            assert cost(p, q) == pytest.approx(evaluate_state(goal, Pose(p, q)), abs=1e-12)
+
+
+def test_options_validation():
+    for bad in (dict(budget=0), dict(max_attempts=0), dict(tolerance_min=0.5, tolerance_max=0.1), dict(grasp_share=0)):
+        with pytest.raises(InvalidInputError):
+            PlanOptions(**bad)
+    for bad in (dict(planner="prm"), dict(step_position=-1), dict(goal_bias=2), dict(max_nodes=0), dict(budget=float("nan"))):
+        with pytest.raises(InvalidInputError):
+            RRTOptions(**bad)
+    t = PlanOptions()
+    assert t.tolerance(0) == pytest.approx(0.01) and t.tolerance(9) == pytest.approx(0.73)
+
+
+def test_plan_rejects_wrong_object(robot):
+    p = Planner(CUBE, robot)
+    state = State(robot.default_q, np.zeros(9), Pose([0, 0, 0.01]), CUBOID)
+    with pytest.raises(InvalidInputError):
+        p.plan(state, sample_goal(1, CUBOID, 0))

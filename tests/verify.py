@@ -1,0 +1,83 @@
+"""Independent re-verification of grasps and paths, shared by the tests.
+
+Deliberately written without the library's checking code: FK through Pinocchio
+frames, the object as a box signed-distance function, force closure as a SciPy
+linear programme, collisions through Coal's distance query on the geometry model.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+from scipy.optimize import linprog
+from scipy.spatial.transform import Rotation
+
+
+def tips_pinocchio(robot, q):
+    m = robot.model
+    d = m.createData()
+    pin.framesForwardKinematics(m, d, np.asarray(q))
+    return np.array([d.oMf[f].translation for f in robot.tip_frame_ids])
+
+
+def box_distance(points, position, quat, half):
+    """Signed distance of world points (n, 3) to a box (negative inside)."""
+    R = Rotation.from_quat(quat).as_matrix()
+    local = (np.atleast_2d(points) - position) @ R
+    q = np.abs(local) - half
+    outside = np.linalg.norm(np.maximum(q, 0.0), axis=1)
+    inside = np.minimum(np.max(q, axis=1), 0.0)
+    return outside + inside
+
+
+def force_closure_lp(points, inward, mu, n_edges=4):
+    """Origin strictly inside the convex hull of the primitive wrenches (SciPy LP: max t, W l = 0, sum l = 1, l >= t)."""
+    cols = []
+    scale = np.max(np.linalg.norm(points, axis=1))
+    for p, n in zip(points, inward):
+        n = n / np.linalg.norm(n)
+        a = np.cross(n, [1.0, 0, 0]) if abs(n[0]) < 0.9 else np.cross(n, [0, 1.0, 0])
+        a /= np.linalg.norm(a)
+        b = np.cross(n, a)
+        for k in range(n_edges):
+            th = 2 * np.pi * k / n_edges
+            f = n + mu * (np.cos(th) * a + np.sin(th) * b)
+            cols.append(np.concatenate([f, np.cross(p, f) / scale]))
+    W = np.array(cols).T
+    m = W.shape[1]
+    # variables: lambda (m), t ; maximise t
+    c = np.zeros(m + 1)
+    c[-1] = -1.0
+    A_eq = np.zeros((7, m + 1))
+    A_eq[:6, :m] = W
+    A_eq[6, :m] = 1.0
+    b_eq = np.zeros(7)
+    b_eq[6] = 1.0
+    A_ub = np.hstack([-np.eye(m), np.ones((m, 1))])  # t - lambda <= 0
+    res = linprog(c, A_ub=A_ub, b_ub=np.zeros(m), A_eq=A_eq, b_eq=b_eq, bounds=[(0, None)] * m + [(None, None)])
+    return res.status == 0 and -res.fun > 1e-9
+
+
+def collision_free(cm, q, pose, allowed):
+    """All non-allowed pairs at a non-negative distance (Coal distance query) and no wall contact."""
+    d = cm.distances(q, pose, allowed=allowed)
+    return all(v >= -1e-9 for v in d.values()), d
+
+
+def verify_grasp_at(robot, cm, grasp, q, pose, tol=1e-6, floor_tol=0.002):
+    """Raise AssertionError unless ``q`` holds ``grasp`` at ``pose`` by the independent checks."""
+    assert np.all(q >= robot.lower - 1e-9) and np.all(q <= robot.upper + 1e-9), "joint limits"
+    tips = tips_pinocchio(robot, q)
+    R = Rotation.from_quat(pose.orientation).as_matrix()
+    for k in np.flatnonzero(grasp.active):
+        contact = R @ grasp.points[k] + pose.position
+        outward = -(R @ grasp.normals[k])
+        target = contact + outward * grasp.tip_radius
+        assert np.linalg.norm(tips[k] - target) < tol, ("IK residual", k, np.linalg.norm(tips[k] - target))
+        # The tip sphere touches the object's surface: its centre is one radius away from the box.
+        dist = box_distance(tips[k], pose.position, pose.orientation, grasp.obj.half_size)[0]
+        assert abs(dist - grasp.tip_radius) < 1e-6, ("tip not on the surface", k, dist)
+        assert tips[k][2] >= grasp.tip_radius - floor_tol - 1e-9, ("tip below floor", k)
+    allowed = [(f"tip_{n}", other) for k, n in enumerate(("0", "120", "240")) if grasp.active[k] for other in ("object", "floor")]
+    ok, d = collision_free(cm, q, pose, allowed)
+    assert ok, ("collision", {p: v for p, v in d.items() if v < 0})
