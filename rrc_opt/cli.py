@@ -1,7 +1,8 @@
 """Command-line tool ``rrc-opt``.
 
 ``rrc-opt run`` builds the models and the MuJoCo scene, samples an initial
-object pose and a goal, and prints the scene and the initial cost.
+object pose and a goal, prints the scene and the initial cost, and plans a
+grasp and a timed trajectory to the goal from the object aligned on the floor.
 """
 
 from __future__ import annotations
@@ -44,6 +45,30 @@ def _run(args: argparse.Namespace) -> int:
     print(f"default configuration in collision: {collision.in_collision(q, start)}")
     cost = evaluate_state(goal, scene.object_pose())
     print(f"initial cost per step: {cost:.4f}  (an episode of {120_000} steps held here scores {-cost * 120_000:.0f})")
+
+    # Planning from the object centred and aligned with the goal on the floor (what the
+    # move-to-centre and align primitives produce).
+    from . import Pose, State
+    from .planning import PlanOptions, Planner
+    from .task import resting_orientation
+
+    planner = Planner(args.object, robot)
+    t0 = time.perf_counter()
+    planner.prepare()
+    print(f"trajectory-optimisation problems built in {time.perf_counter() - t0:.2f} s")
+    face = None if not scene.obj.long_axis_cost else start.orientation
+    aligned = Pose([0.0, 0.0, scene.obj.min_height], resting_orientation(goal.pose.orientation, scene.obj, face))
+    state = State(robot.default_q, np.zeros(9), aligned, scene.obj)
+    print(f"aligned start: {aligned}, cost {evaluate_state(goal, aligned):.4f}")
+    plan = planner.plan(state, goal, options=PlanOptions(seed=args.seed))
+    st = plan.stats
+    print(f"plan: {plan.status} by {plan.produced_by or '-'}; {st['grasps_tried']} grasp(s) tried, "
+          f"{len(plan.positions)} waypoints, remaining cost {plan.cost:.4f} (goal region {plan.tolerance:.4f})")
+    print("stage times [ms]: " + ", ".join(f"{k[5:]} {v * 1e3:.1f}" for k, v in st.items() if k.startswith("time_")))
+    if plan.grasp is not None:
+        print(f"grasp: {plan.grasp}")
+    if plan.trajectory is not None:
+        print(f"trajectory: {plan.trajectory.duration:.3f} s (TOPPRA)")
     return 0
 
 
