@@ -2,7 +2,8 @@
 
 Prints and saves benchmarks/results/bench_grasp.json: median µs per force-closure
 test and per wrench-distribution solve (cold: a new QP each call; warm: reused
-and warm-started), and for the sampler, per object, the time to the first
+and warm-started, the wrench varying smoothly as in a 1 kHz control loop, and
+also at random each call), and for the sampler, per object, the time to the first
 feasible grasp for an object resting near the centre and the feasible grasps
 per second. Medians over repeats. Targets: force closure <= 30 µs, wrench
 distribution <= 30 µs warm, first feasible grasp <= 5 ms.
@@ -37,22 +38,28 @@ def force_figures() -> dict:
         "force_closure_test": time_call(lambda: is_force_closure(*nxt()), 2000),
         "force_closure_margin": time_call(lambda: force_closure_margin(*nxt()), 1000),
     }
-    # Wrench distribution on a closure grasp of the cube: hold it against gravity plus a varying push.
+    # Wrench distribution on a closure grasp of the cube, contacts in the object frame: hold it against
+    # gravity plus a push that varies like a 1 kHz control loop's (smooth), or at random each call.
     pts, inward = heuristic_contacts(CUBE)[0]
-    wrenches = [np.array([*rng.normal(0, 0.2, 3) + [0, 0, CUBE.mass * 9.81], *rng.normal(0, 0.005, 3)]) for _ in range(200)]
+    t = np.arange(2000) * 1e-3
+    smooth = np.stack([0.2 * np.sin(3 * t), 0.2 * np.cos(2 * t), CUBE.mass * 9.81 + 0.1 * np.sin(5 * t),
+                       0.004 * np.sin(4 * t), 0.004 * np.cos(3 * t), 0.002 * np.sin(t)], axis=1)
+    jumpy = [np.array([*rng.normal(0, 0.2, 3) + [0, 0, CUBE.mass * 9.81], *rng.normal(0, 0.005, 3)]) for _ in range(200)]
     dist = WrenchDistributor(n_contacts=3, mu=CUBE.friction)
     k = {"i": 0}
 
-    def warm():
-        k["i"] = (k["i"] + 1) % len(wrenches)
-        dist.solve(pts, inward, wrenches[k["i"]])
+    def run(seq, fresh=False):
+        def call():
+            k["i"] = (k["i"] + 1) % len(seq)
+            d = WrenchDistributor(n_contacts=3, mu=CUBE.friction) if fresh else dist
+            r = d.solve(pts, inward, seq[k["i"]])
+            if not r.found:
+                raise RuntimeError(f"wrench distribution failed: {r.status}")
+        return call
 
-    def cold():
-        k["i"] = (k["i"] + 1) % len(wrenches)
-        WrenchDistributor(n_contacts=3, mu=CUBE.friction).solve(pts, inward, wrenches[k["i"]])
-
-    out["wrench_distribution_warm"] = time_call(warm, 2000)
-    out["wrench_distribution_cold"] = time_call(cold, 300)
+    out["wrench_distribution_warm"] = time_call(run(smooth), 2000)
+    out["wrench_distribution_warm_random_wrenches"] = time_call(run(jumpy), 2000)
+    out["wrench_distribution_cold"] = time_call(run(jumpy, fresh=True), 300)
     return out
 
 

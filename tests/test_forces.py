@@ -742,3 +742,23 @@ def test_distributor_bad_input():
         dist.solve(p, n, w, active=[True, False])
     # the distributor is still usable
     assert dist.solve(p, n, w).found
+
+
+def test_same_contacts_fast_path_matches_cold_solves():
+    """A rigid grasp given in the object frame: only the wrench changes between solves."""
+    from rrc_opt.grasp.sampler import heuristic_contacts
+
+    rng = np.random.default_rng(8)
+    pts, inward = heuristic_contacts(CUBE)[0]
+    warm = WrenchDistributor(3, mu=0.5)
+    n_fast = 0
+    for _ in range(100):
+        w = np.concatenate([rng.normal(0, 0.3, 3) + [0, 0, CUBE.mass * 9.81], rng.normal(0, 0.004, 3)])
+        a = warm.solve(pts, inward, w)
+        b = WrenchDistributor(3, mu=0.5).solve(pts, inward, w)
+        assert a.found == b.found
+        if a.found:
+            n_fast += 1
+            np.testing.assert_allclose(a.forces, b.forces, atol=1e-6)
+            assert a.residual < 1e-6
+    assert n_fast > 50

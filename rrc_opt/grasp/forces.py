@@ -663,6 +663,7 @@ class _ForceQP:
         self.qp = None
         self.cap = None  # max_iter currently set on self.qp
         self.last = None  # (points, unit normals) of the last problem solved
+        self.same = None  # (points, normals as given, scale) of the last successful solve
 
     def _new(self):
         qp = proxqp.dense.QP(3 * self.ka, 6, self.n_in)
@@ -725,7 +726,54 @@ class _ForceQP:
         status = _STATUS_NAMES.get(info.status, str(info.status))
         self.qp = None  # never warm-start from a failed run
         self.last = None
+        self.same = None
         return None, math.inf, status, int(info.iter)
+
+    def remember_active_set(self) -> None:
+        """Store the active inequality rows of the last ProxSuite solution: rows with a non-zero
+        dual, at their upper or their lower bound."""
+        z = self.qp.results.z
+        cx = self.C @ self.qp.results.x
+        on = np.abs(z) > 1e-10
+        near_u = np.isfinite(self.u) & (np.abs(cx - np.where(np.isfinite(self.u), self.u, 0.0)) <= 1e-6)
+        near_l = np.isfinite(self.l) & (np.abs(cx - np.where(np.isfinite(self.l), self.l, 0.0)) <= 1e-6)
+        upper = np.flatnonzero(on & near_u)
+        lower = np.flatnonzero(on & near_l & ~near_u)
+        self.active = (upper, lower)
+        self.kkt = None
+
+    def active_set_solve(self, b: np.ndarray, tol: float):
+        """Minimiser of |x|^2 / 2 with A x = b and the stored active rows at their bounds, or None
+        unless it satisfies the KKT conditions of the full QP (then it is the optimum)."""
+        if getattr(self, "active", None) is None:
+            return None
+        upper, lower = self.active
+        act = np.concatenate([upper, lower])
+        nv, ne, na = self.A.shape[1], 6, len(act)
+        if self.kkt is None:
+            K = np.zeros((nv + ne + na, nv + ne + na))
+            K[:nv, :nv] = self.H
+            K[:nv, nv : nv + ne] = self.A.T
+            K[nv : nv + ne, :nv] = self.A
+            Ca = self.C[act]
+            K[:nv, nv + ne :] = Ca.T
+            K[nv + ne :, :nv] = Ca
+            try:
+                self.kkt = np.linalg.inv(K)
+            except np.linalg.LinAlgError:
+                self.active = None
+                return None
+            self.kkt_bounds = np.concatenate([self.u[upper], self.l[lower]])
+        rhs = np.concatenate([np.zeros(nv), b, self.kkt_bounds])
+        sol = self.kkt @ rhs
+        x, nu = sol[:nv], sol[nv + ne :]
+        cx = self.C @ x
+        if np.any(cx > self.u + tol) or np.any(cx < self.l - tol):
+            return None
+        # Multipliers: >= 0 on upper bounds, <= 0 on lower bounds (for H x + A^T y + C_a^T nu = 0).
+        if np.any(nu[: len(upper)] < -tol) or np.any(nu[len(upper) :] > tol):
+            return None
+        return x
 
     def feasible(self, p: np.ndarray, frames: np.ndarray, b: np.ndarray, scale: float, tol: float):
         """Exact feasibility test by NNLS: True, False, or None when NNLS fails.
@@ -889,16 +937,28 @@ class WrenchDistributor:
             pa, na = p[rows], n_all[rows]
         ka = pa.shape[0]
         forces = np.zeros((k, 3))
+        fqp = self._qps.get(ka)
+        if (
+            self.warm_start
+            and fqp is not None
+            and fqp.qp is not None
+            and fqp.same is not None
+            and np.array_equal(fqp.same[0], pa)
+            and np.array_equal(fqp.same[1], na)
+        ):
+            # The same contacts as the last solve (e.g. a rigid grasp given in the object frame):
+            # only the wrench changes.
+            return self._solve_same(fqp, w, rows, forces, t_start)
         if ka == 0:
             res = float(np.linalg.norm(w))
             ok = res <= self.tol
             status = "solved" if ok else "no_active_contacts"
             return ForceResult(forces, ok, res, 0, time.perf_counter() - t_start, status)
+        na_given = na.copy()
         na = _normalise(na, "normals", rows)
         pts = _check_distinct(pa, "points", rows)
         scale = self.length_scale if self.length_scale is not None else _default_scale(pts)
 
-        fqp = self._qps.get(ka)
         if fqp is None:
             fqp = self._qps[ka] = _ForceQP(ka, self.n_edges, self.mu, self.min_normal_force, self._settings)
         A = _grasp_matrix(pa, scale, fqp.A)
@@ -937,9 +997,59 @@ class WrenchDistributor:
             logger.debug("force QP answer rejected: wrench residual %.3g, primal residual %.3g", res, pri_res)
             fqp.qp = None
             fqp.last = None
+            fqp.same = None
             return ForceResult(forces, False, w_norm, iters, time.perf_counter() - t_start, "inaccurate")
         fa = x.reshape(ka, 3)
         fqp.last = (pa.copy(), na)
+        fqp.same = (pa.copy(), na_given, scale)
+        fqp.remember_active_set()
+        if rows is None:
+            forces[:] = fa
+        else:
+            forces[rows] = fa
+        return ForceResult(forces, True, res, iters, time.perf_counter() - t_start, "solved")
+
+    def _solve_same(self, fqp: "_ForceQP", w: np.ndarray, rows, forces: np.ndarray, t_start: float) -> ForceResult:
+        """Solve when only the wrench changed since the last successful solve (A and C are kept).
+
+        First the active set of the last solution is tried: the equality-constrained QP on that
+        set is one linear solve with a cached KKT factor, and its answer is the optimum exactly
+        when it satisfies the KKT conditions (primal feasibility and multiplier signs), which are
+        checked. Otherwise ProxSuite runs warm-started from the last solution.
+        """
+        scale = fqp.same[2]
+        b = w.copy()
+        b[3:] /= scale
+        x, iters = fqp.active_set_solve(b, self.tol), 0
+        if x is None:
+            qp = fqp.qp
+            cap = min(_WARM_MAX_ITER, self._settings["max_iter"])
+            if cap != fqp.cap:
+                qp.settings.max_iter = fqp.cap = cap
+            qp.update(b=b)
+            qp.solve()
+            info = qp.results.info
+            iters = int(info.iter)
+            if info.status == _SOLVED and float(info.pri_res) <= self.tol:
+                x = qp.results.x
+                fqp.remember_active_set()
+        res = math.inf
+        if x is not None:
+            err = fqp.A @ x - b
+            err[3:] *= scale
+            res = math.sqrt(err @ err)
+        if x is None or res > self.tol * max(1.0, math.sqrt(w @ w)):
+            # Take the full path (feasibility test, retries) from a fresh state.
+            fqp.same = None
+            pa, na = fqp.last
+            points = np.zeros((self.n_contacts, 3))
+            normals = np.zeros((self.n_contacts, 3))
+            normals[:, 2] = 1.0
+            idx = slice(None) if rows is None else rows
+            points[idx], normals[idx] = pa, na
+            active = None if rows is None else np.isin(np.arange(self.n_contacts), rows)
+            return self.solve(points, normals, w, active)
+        fa = x.reshape(-1, 3)
         if rows is None:
             forces[:] = fa
         else:
