@@ -1,5 +1,9 @@
 """Planning benchmark: the grasp-planning loop (grasps + RRT + shortcut) on seeded problems.
 
+The loop runs in mode ``rrt_only`` with the timing stage off: the figures are
+those of the grasp search, the RRT and the shortcutting (see
+rrt_vs_optimised.py for the optimisation and TOPPRA stages).
+
 For each planner variant, level (2, 3, 4) and object, runs N problems
 (benchmarks/problems.py) with the default 1 s budget and prints and saves
 (benchmarks/results/bench_planning.json) the success rate, the remaining cost,
@@ -30,7 +34,7 @@ def run(n: int) -> dict:
             for level in (2, 3, 4):
                 recs = []
                 for k, (state, goal) in enumerate(problems(obj, level, n)):
-                    opts = PlanOptions(seed=k, rrt=RRTOptions(planner=variant))
+                    opts = PlanOptions(seed=k, rrt=RRTOptions(planner=variant), mode="rrt_only", timing=None)
                     plan = planner.plan(state, goal, opts)
                     recs.append((plan.found, plan.cost, plan.stats["time_total"], plan.stats["nodes"],
                                  plan.stats["checks"], plan.stats["grasps_tried"]))

@@ -1,0 +1,91 @@
+import numpy as np
+import pytest
+
+from rrc_opt import CUBE, InvalidInputError, Pose
+from rrc_opt.model.collision import CollisionModel
+from rrc_opt.planning import PlanOptions, Planner
+from rrc_opt.traj import se3
+from rrc_opt.traj.optimize import OptOptions, TrajectoryOptimizer, resample
+
+from test_planning import problem
+
+
+# Iteration-limited rather than time-limited, so that results do not depend on the machine's load.
+SLOW_OK = OptOptions(max_time=20.0)
+
+
+@pytest.fixture(scope="module")
+def cube_planner(robot):
+    p = Planner(CUBE, robot)
+    p.prepare(PlanOptions(optimize=SLOW_OK))
+    return p
+
+
+def test_resample_keeps_ends_and_spacing(rng):
+    P = np.cumsum(rng.uniform(0, 0.01, (20, 3)), axis=0)
+    Q = np.array([se3.slerp(np.array([0, 0, 0, 1.0]), np.array([0, 0, np.sin(0.5), np.cos(0.5)]), t) for t in np.linspace(0, 1, 20)])
+    J = rng.normal(size=(20, 9))
+    Pn, Qn, Jn = resample(P, Q, J, 16)
+    np.testing.assert_allclose(Pn[[0, -1]], P[[0, -1]], atol=1e-12)
+    np.testing.assert_allclose(Jn[[0, -1]], J[[0, -1]], atol=1e-12)
+    seg = np.linalg.norm(np.diff(Pn, axis=0), axis=1) / se3.POSITION_SCALE + se3.rotation_angle(Qn[:-1], Qn[1:]) / np.pi
+    assert seg.max() - seg.min() < 0.15 * seg.mean()  # evenly spaced along the path (up to corner cuts)
+
+
+def test_optimised_path_holds_the_grasp_and_smooths(robot, cube_planner):
+    state, goal = problem(CUBE, 4, 2, robot)
+    plan = cube_planner.plan(state, goal, PlanOptions(mode="rrt_only", timing=None))
+    assert plan.found
+    g = plan.grasp
+    opt = cube_planner.optimizer(SLOW_OK)
+    n = opt.n_knots(plan.length)
+    guess = resample(plan.positions, plan.quaternions, plan.joints, n)
+    target = cube_planner._goal_target(goal, state.object_pose)
+    res = opt.solve(guess, g.points - g.normals * g.tip_radius, g.active, target, "orientation", 0.002, 0.03)
+    assert res.ok, res.status
+    assert res.iterations > 0 and res.solve_time > 0
+    # Start kept, contacts exact at every knot, unit quaternions, joint limits, end in the goal region.
+    np.testing.assert_array_equal(res.joints[0], guess[2][0])
+    for p, q, j in zip(res.positions, res.quaternions, res.joints):
+        tips = robot.fingertip_positions(j)
+        tgt = g.tip_targets(Pose(p, q))
+        assert np.abs(tips[g.active] - tgt[g.active]).max() < 1e-6
+        assert abs(np.linalg.norm(q) - 1) < 1e-9
+    assert np.all(res.joints >= robot.lower - 1e-7) and np.all(res.joints <= robot.upper + 1e-7)
+    assert np.linalg.norm(res.positions[-1] - target[0]) <= 0.002 + 1e-6
+    assert se3.rotation_angle(res.quaternions[-1], target[1]) <= 0.03 + 1e-5
+    # Smoother than the guess: smaller squared second differences of the joints.
+    acc = lambda J: float(np.sum(np.diff(J, 2, axis=0) ** 2))
+    assert acc(res.joints) < acc(guess[2])
+    assert cube_planner.verify_path(cube_planner.sampler(PlanOptions().grasp), g, res.positions, res.quaternions,
+                                    res.joints, SLOW_OK.max_joint_step) == ""
+
+
+def test_ipopt_failure_is_a_status(robot, cube_planner):
+    state, goal = problem(CUBE, 3, 1, robot)
+    plan = cube_planner.plan(state, goal, PlanOptions(mode="rrt_only", timing=None))
+    g = plan.grasp
+    opt = cube_planner.optimizer(SLOW_OK)
+    guess = resample(plan.positions, plan.quaternions, plan.joints, opt.n_knots(plan.length))
+    # A goal 30 cm away under a 0.3 rad trust region cannot be reached: IPOPT reports it, no exception.
+    far = (np.array([0.15, 0.1, 0.09]), plan.quaternions[-1])
+    res = opt.solve(guess, g.points - g.normals * g.tip_radius, g.active, far, "position", 1e-4, 1.0)
+    assert not res.ok and isinstance(res.status, str) and res.status
+
+
+def test_optimizer_bad_input(robot, cube_planner):
+    opt = cube_planner.optimizer(OptOptions())
+    g = np.zeros((3, 3))
+    with pytest.raises(InvalidInputError):
+        opt.solve((np.zeros((2, 3)), np.tile([0, 0, 0, 1.0], (2, 1)), np.zeros((2, 9))), g, [1, 1, 1], (np.zeros(3), np.array([0, 0, 0, 1.0])), "position", 0.01, 0.1)
+    bad = np.zeros((5, 3))
+    bad[2, 1] = np.nan
+    with pytest.raises(InvalidInputError):
+        opt.solve((bad, np.tile([0, 0, 0, 1.0], (5, 1)), np.zeros((5, 9))), g, [1, 1, 1], (np.zeros(3), np.array([0, 0, 0, 1.0])), "position", 0.01, 0.1)
+    with pytest.raises(InvalidInputError):
+        opt.solve((np.zeros((5, 3)), np.tile([0, 0, 0, 1.0], (5, 1)), np.zeros((5, 9))), g, [1, 1, 1], (np.zeros(3), np.array([0, 0, 0, 1.0])), "spin", 0.01, 0.1)
+    for bad_opts in (dict(trust_region=0), dict(max_time=-1), dict(min_knots=2), dict(w_goal=-1), dict(knot_spacing=float("inf"))):
+        with pytest.raises(InvalidInputError):
+            OptOptions(**bad_opts)
+    with pytest.raises(InvalidInputError):
+        TrajectoryOptimizer(robot, CollisionModel(robot, CUBE), options="fast")
