@@ -99,7 +99,7 @@ def test_wall_profile_contains_wall_mesh(cm):
     mesh = coal.MeshLoader().load(str(package_dir() / "meshes" / "high_table_boundary.stl"))
     V = np.asarray(mesh.vertices())
     T = np.array([[mesh.tri_indices(i)[j] for j in range(3)] for i in range(mesh.num_tris)])
-    P = _sample_triangles(V, T, 0.001)
+    P = _sample_triangles(V, T, 0.0014)  # finer than the profile's 2 mm
     r = np.hypot(P[:, 0], P[:, 1])
     tier = np.clip(np.searchsorted(cm.wall.heights, P[:, 2], side="right") - 1, 0, None)
     R = np.where(P[:, 2] > cm.wall.top, np.inf, np.asarray(cm.wall.radii)[tier])

@@ -60,6 +60,7 @@ def test_sampled_grasps_pass_independent_checks(robot, sampler):
                 assert a @ b < -0.9  # two fingers on opposite faces
     print(f"{obj.name}: grasps found for {found}/{total} poses, {partial} partial grasps among those checked")
     assert found / total >= 0.9
+    assert partial > 0  # the two-finger grasps are exercised (and re-verified) too
     assert len(faces_up) == (6 if obj is CUBE else 4)
 
 

@@ -343,6 +343,8 @@ class CollisionModel:
         self._wall_joints = sorted({seg[1] for seg in self._wall_seg})
 
     def _geometry_data(self, allowed: frozenset, with_object: bool) -> pin.GeometryData:
+        """GeometryData with the ``allowed`` pairs (and, without an object, the object's) switched off;
+        one per distinct set, cached (keys are the normalised sets, which callers pass again)."""
         key = (allowed, with_object)
         gd = self._gdata.get(key)
         if gd is None:
@@ -382,8 +384,9 @@ class CollisionModel:
     # ---------------------------------------------------------------- queries
     def _update(self, q, object_pose, allowed):
         q = as_array(q, (9,), "q")
-        allowed = self._normalise_allowed(allowed)
-        gd = self._geometry_data(allowed, object_pose is not None)
+        gd = self._gdata.get((allowed, object_pose is not None)) if isinstance(allowed, frozenset) else None
+        if gd is None:
+            gd = self._geometry_data(self._normalise_allowed(allowed), object_pose is not None)
         self._object_placement = (
             None if object_pose is None else pin.SE3(object_pose.rotation, object_pose.position)
         )
