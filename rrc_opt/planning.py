@@ -32,6 +32,7 @@ from .model.trifinger import TriFinger
 from .task import ARENA_RADIUS, MAX_HEIGHT, Goal, Pose, State, as_rng, quat_to_matrix
 from .traj import se3
 from .traj.optimize import OptOptions, TrajectoryOptimizer, resample
+from .traj.timing import TimingOptions, Trajectory, time_parametrize
 from .traj.rrt import PoseChecker, RRTOptions, path_length, plan_rrt, shortcut
 
 __all__ = ["Plan", "PlanOptions", "Planner", "plan", "goal_cost_function", "STATUSES", "MODES", "PRODUCERS"]
@@ -63,6 +64,8 @@ class PlanOptions:
             RRT + optimisation when that fails), ``"rrt_then_opt"`` (RRT, shortcut,
             optimise) or ``"rrt_only"`` (RRT and shortcut).
         optimize: :class:`~rrc_opt.traj.optimize.OptOptions`.
+        timing: :class:`~rrc_opt.traj.timing.TimingOptions` for the TOPPRA stage, or None to skip it.
+        time_raw: also time the raw (RRT) path when the final path is an optimised one.
     """
 
     budget: float = 1.0
@@ -75,12 +78,16 @@ class PlanOptions:
     grasp: GraspOptions = field(default_factory=GraspOptions)
     mode: str = "opt_first"
     optimize: OptOptions = field(default_factory=OptOptions)
+    timing: TimingOptions | None = field(default_factory=TimingOptions)
+    time_raw: bool = False
 
     def __post_init__(self):
         if self.mode not in MODES:
             raise InvalidInputError(f"mode must be one of {MODES}, got {self.mode!r}")
         if not isinstance(self.optimize, OptOptions):
             raise InvalidInputError(f"optimize must be OptOptions, got {type(self.optimize).__name__}")
+        if self.timing is not None and not isinstance(self.timing, TimingOptions):
+            raise InvalidInputError(f"timing must be TimingOptions or None, got {type(self.timing).__name__}")
         if not (isinstance(self.budget, (int, float)) and math.isfinite(self.budget) and self.budget > 0):
             raise InvalidInputError(f"budget must be finite and > 0 s, got {self.budget!r}")
         if not 0.0 < self.grasp_share <= 1.0:
@@ -116,6 +123,10 @@ class Plan:
         raw_positions, raw_quaternions, raw_joints: the shortcut RRT path (empty
             when the optimisation from a straight line succeeded first).
         produced_by: one of :data:`PRODUCERS` (empty on failure).
+        trajectory: the final path timed by TOPPRA (None when timing is off or failed;
+            ``stats["timing_status"]`` says why).
+        raw_trajectory: the raw path timed the same way (when ``time_raw``, or when
+            the final path is the raw one).
         cost: RRC cost of the path's last pose. tolerance: goal region used.
         stats: grasps tried, nodes, pose checks, wall time per stage [s].
     """
@@ -132,6 +143,8 @@ class Plan:
     tolerance: float = math.nan
     stats: dict = field(default_factory=dict)
     produced_by: str = ""
+    trajectory: Trajectory | None = None
+    raw_trajectory: Trajectory | None = None
 
     @property
     def found(self) -> bool:
@@ -263,6 +276,8 @@ class Planner:
                  "planner": options.rrt.planner, "mode": options.mode}
 
         def done(plan: Plan) -> Plan:
+            if plan.found and options.timing is not None:
+                self._time(plan, options, stats)
             stats["time_total"] = time.perf_counter() - t0
             plan.stats = stats
             logger.info("plan: %r", plan)
@@ -321,6 +336,20 @@ class Planner:
         if time.perf_counter() >= deadline:
             best.status = "budget_exceeded"
         return done(best)
+
+    def _time(self, plan: Plan, options: PlanOptions, stats: dict) -> None:
+        """TOPPRA stage: time the final path (and the raw one when asked)."""
+        t = time.perf_counter()
+        res = time_parametrize(plan.joints, plan.positions, plan.quaternions, self.robot, options.timing)
+        stats["timing_status"] = res.status
+        plan.trajectory = res.trajectory if res.ok else None
+        if plan.produced_by == "rrt":
+            plan.raw_trajectory = plan.trajectory
+        elif options.time_raw and len(plan.raw_joints) >= 2:
+            raw = time_parametrize(plan.raw_joints, plan.raw_positions, plan.raw_quaternions, self.robot, options.timing)
+            plan.raw_trajectory = raw.trajectory if raw.ok else None
+            stats["raw_timing_status"] = raw.status
+        stats["time_timing"] = time.perf_counter() - t
 
     # ----------------------------------------------------------- optimisation
     def prepare(self, options: PlanOptions | None = None) -> None:
