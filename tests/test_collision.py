@@ -120,9 +120,10 @@ def test_wall_penetration_against_sampling(cm, rng):
         pen = wall.penetration(tuple(c), tuple(a), radius)
         t = np.linspace(0, 1, 60)[:, None]
         seg = c + t * (a - c)
-        # Points on the capsule surface around the segment, in the horizontal outward direction and up/down.
+        # Points of the capsule: around the segment in its meridian plane (outward and up/down), on the surface.
         radial = seg[:, :2] / np.maximum(np.linalg.norm(seg[:, :2], axis=1, keepdims=True), 1e-12)
-        samples = [np.column_stack([seg[:, :2] + radius * radial, seg[:, 2] + dz]) for dz in (-radius, 0.0, radius)]
+        samples = [np.column_stack([seg[:, :2] + radius * np.cos(phi) * radial, seg[:, 2] + radius * np.sin(phi)])
+                   for phi in np.linspace(-np.pi / 2, np.pi / 2, 7)]
         P = np.concatenate(samples)
         inside_wall = (P[:, 2] <= wall.top) & (P[:, 2] >= 0) & (
             np.hypot(P[:, 0], P[:, 1]) > np.array([wall.radius_at(z) for z in P[:, 2]]) + 1e-9

@@ -154,8 +154,15 @@ class WallProfile:
                 radii.append(float(rad))
         self.heights: list[float] = heights
         self.radii: list[float] = radii
-        # Narrowest tier at or above each tier.
-        self._suffix_min = [min(radii[i:]) for i in range(len(radii))]
+        self.r_min = min(radii)
+        # A line r = cone_offset + cone_slope z that lies below every tier (over its whole height).
+        z = np.array(heights)
+        r = np.array(radii)
+        upper = np.append(z[1:], self.top)
+        k = max(float(np.polyfit(z, r, 1)[0]), 0.0) if len(z) > 1 else 0.0
+        self.cone_slope = k
+        self.cone_offset = float(np.min(r - k * upper))
+        self.cone_gain = math.sqrt(1.0 + k * k)  # perpendicular offset of a radius in the (r, z) plane
 
     @classmethod
     def load(cls) -> "WallProfile":
@@ -168,45 +175,36 @@ class WallProfile:
         return self.radii[max(bisect.bisect_right(self.heights, z) - 1, 0)]
 
     def penetration(self, p0, p1, radius: float) -> float:
-        """How far [m] a capsule (segment ``p0``-``p1`` (3,), ``radius``) reaches into the wall; <= 0 when clear.
+        """A bound [m] on how far a capsule (segment ``p0``-``p1`` (3,), ``radius``) reaches into the wall;
+        <= 0 means clear (never clear when the capsule touches the wall).
 
-        For each tier, the part of the segment within ``radius`` of the tier's
-        height range is kept; the radial distance is convex along a segment,
-        so its largest value lies at an end of that part. Conservative: the
-        capsule's reach is taken as ``radius`` both across and along z.
+        The wall is bounded from inside by ``max(r_min, cone(z))``: ``r_min`` the
+        narrowest tier, ``cone`` a line ``r = r_c + k z`` below every tier (the
+        wall widens upwards). In a meridian half-plane (radius, height) both are
+        half-planes, and the radius along a segment is convex, so the largest
+        reach past each lies at an end of the segment (clipped to the wall's
+        height); the smaller of the two reaches bounds the reach past their
+        maximum. Two closed-form evaluations, no loop.
         """
         x0, y0, z0 = p0
         x1, y1, z1 = p1
-        lo_z, hi_z = min(z0, z1) - radius, max(z0, z1) + radius
-        if lo_z > self.top:
+        top = self.top + radius
+        if min(z0, z1) > top:
             return -math.inf
-        r0, r1 = math.hypot(x0, y0), math.hypot(x1, y1)
-        heights, radii, n = self.heights, self.radii, len(self.heights)
-        first = max(bisect.bisect_right(heights, lo_z) - 1, 0)
-        # Quick exit: the farthest end is clear of the narrowest tier at or above the lowest reach
-        # (the returned clearance is then a lower bound).
-        clearance = max(r0, r1) + radius - self._suffix_min[first]
-        if clearance < 0.0:
-            return clearance
-        last = min(bisect.bisect_right(heights, hi_z), n)
-        worst = -math.inf
-        dz = z1 - z0
-        for i in range(first, last):
-            lo = -math.inf if i == 0 else heights[i] - radius
-            hi = (heights[i + 1] if i + 1 < n else self.top) + radius
-            if dz == 0.0:
-                ta, tb = 0.0, 1.0
+        if max(z0, z1) > top:  # clip the segment to the wall's height
+            t = (top - z0) / (z1 - z0)
+            xc, yc, zc = x0 + t * (x1 - x0), y0 + t * (y1 - y0), top
+            if z0 > top:
+                x0, y0, z0 = xc, yc, zc
             else:
-                t_lo, t_hi = (lo - z0) / dz, (hi - z0) / dz
-                if t_lo > t_hi:
-                    t_lo, t_hi = t_hi, t_lo
-                ta, tb = max(0.0, t_lo), min(1.0, t_hi)
-                if ta > tb:
-                    continue
-            ra = math.hypot(x0 + ta * (x1 - x0), y0 + ta * (y1 - y0))
-            rb = math.hypot(x0 + tb * (x1 - x0), y0 + tb * (y1 - y0))
-            worst = max(worst, max(ra, rb) + radius - radii[i])
-        return worst
+                x1, y1, z1 = xc, yc, zc
+        r0, r1 = math.hypot(x0, y0), math.hypot(x1, y1)
+        cyl = max(r0, r1) + radius - self.r_min
+        if cyl <= 0.0:
+            return cyl
+        k, rc, g = self.cone_slope, self.cone_offset, self.cone_gain
+        cone = max(r0 - rc - k * z0, r1 - rc - k * z1) + radius * g
+        return min(cyl, cone)
 
 
 _WALL_CACHE: dict = {}
@@ -246,7 +244,7 @@ class CollisionModel:
             placed at each query's ``object_pose``.
         margin: inflation of the finger capsules beyond the meshes [m] (>= 0).
 
-    The pairs checked are every finger link against the object, the middle,
+    The pairs checked are the middle, lower and tip links against the object, the middle,
     lower and tip links against the floor, the lower and tip links against
     the wall (:data:`WALL_LINKS`), and the links of
     different fingers against each other (except upper-upper, which the
@@ -309,7 +307,10 @@ class CollisionModel:
         pairs = []
         for i, fa in enumerate(FINGER_NAMES):
             for link in LINKS:
-                pairs.append((f"{link}_{fa}", "object"))
+                # The upper links turn about their own axis at z = 0.29 m and stay above 0.25 m; the object
+                # (centre <= 0.1 m) never reaches them.
+                if link != "upper":
+                    pairs.append((f"{link}_{fa}", "object"))
                 if link != "upper":
                     pairs.append((f"{link}_{fa}", "floor"))
             for fb in FINGER_NAMES[i + 1 :]:
@@ -340,6 +341,7 @@ class CollisionModel:
         bound = Capsule(a, b, 0.0)
         radius = max(float(bound.distance(np.stack([c.a, c.b])).max()) + c.radius for c in caps)
         self._wall_bound = (tuple(a.tolist()), tuple(b.tolist()), radius)
+        self._wall_bound_np = (a.copy(), b.copy(), radius)
         self._wall_joints = sorted({seg[1] for seg in self._wall_seg})
 
     def _geometry_data(self, allowed: frozenset, with_object: bool) -> pin.GeometryData:
@@ -405,11 +407,12 @@ class CollisionModel:
             return True
         oMi = self.data.oMi
         penetration = self.wall.penetration
-        ba, bb, br = self._wall_bound
+        ba, bb, br = self._wall_bound_np
         for jid in self._wall_joints:
-            H = oMi[jid].homogeneous.tolist()
-            if penetration(_apply(H, ba), _apply(H, bb), br) <= 0.0:
+            M = oMi[jid]
+            if penetration(M.act(ba).tolist(), M.act(bb).tolist(), br) <= 0.0:
                 continue
+            H = M.homogeneous.tolist()
             for _, j, a, b, radius in self._wall_seg:
                 if j == jid and penetration(_apply(H, a), _apply(H, b), radius) > 0.0:
                     return True

@@ -309,7 +309,7 @@ def time_parametrize(joints, positions, quaternions, robot, options: TimingOptio
         return TimingResult(traj, ok, status, dt, fixed_rate)
 
     excess = _limit_excess(q_spline, knots, robot.lower, robot.upper)
-    grid = np.linspace(0.0, 1.0, opts.grid_points)
+    grid = _make_grid(knots, opts.grid_points)
     sd, reason = _solve_toppra(q_spline, knots, Qk, p_spline, grid, robot, opts)
     if sd is None:
         return done(None, False, f"toppra_failed: {reason}")
@@ -371,6 +371,18 @@ def fixed_rate_duration(joints, positions, robot=None, options: TimingOptions | 
 
 
 # ---------------------------------------------------------------------- helpers
+def _make_grid(knots: np.ndarray, grid_points: int) -> np.ndarray:
+    """TOPPRA grid of about ``grid_points`` values of ``s``: every knot, each knot interval split evenly.
+
+    Interval ``i`` of length ``d_i`` gets ``max(1, round(d_i (grid_points - 1)))``
+    pieces. The knots are where the spline's third derivative jumps and
+    ``|q''|`` peaks, so they must be grid points.
+    """
+    pieces = np.maximum(1, np.rint(np.diff(knots) * (grid_points - 1)).astype(int))
+    parts = [np.linspace(a, b, m, endpoint=False) for a, b, m in zip(knots[:-1], knots[1:], pieces)]
+    return np.append(np.concatenate(parts), 1.0)
+
+
 def _limit_excess(spline: CubicSpline, knots: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> float:
     """Largest excursion [rad] of the spline beyond the joint limits (0 when inside), sampled densely."""
     f = np.linspace(0.0, 1.0, _SPLINE_CHECK_SAMPLES, endpoint=False)
@@ -383,24 +395,24 @@ def _solve_toppra(q_spline, knots, Qk, p_spline, grid, robot, opts: TimingOption
     """Run TOPPRA; return ``(sd (N + 1,), None)`` or ``(None, reason)``."""
     ta, algo, constraint = _toppra()
     path = ta.SplineInterpolator(knots, Qk, bc_type="natural")
-    interp = constraint.DiscretizationType.Interpolation
-    constraints = [
-        constraint.JointVelocityConstraint(np.full(9, opts.velocity_limit)),
-        constraint.JointAccelerationConstraint(np.full(9, opts.acceleration_limit), discretization_scheme=interp),
+    colloc = constraint.DiscretizationType.Collocation
+    second_order = [
+        constraint.JointAccelerationConstraint(np.full(9, opts.acceleration_limit), discretization_scheme=colloc),
         _object_constraint_class()(p_spline, opts.object_acceleration_limit),
     ]
     if opts.use_torque:
-        limit = float(TORQUE_LIMIT.min())
-        static = np.abs(np.array([robot.gravity_torques(q) for q in q_spline(grid)])).max(axis=0)
-        tau = np.minimum(np.maximum(limit - opts.torque_margin, static + 0.005), limit)
-        constraints.append(
+        tau = float(TORQUE_LIMIT.min()) - opts.torque_margin
+        second_order.append(
             constraint.JointTorqueConstraint(
                 lambda q, v, a: robot.inverse_dynamics(q, v, a),
-                np.stack([-tau, tau], axis=1),
+                np.tile([-tau, tau], (9, 1)),
                 np.zeros(9),
-                discretization_scheme=interp,
+                discretization_scheme=colloc,
             )
         )
+    three_point = _three_point_class()
+    constraints = [constraint.JointVelocityConstraint(np.full(9, opts.velocity_limit))]
+    constraints += [three_point(c) for c in second_order]
     try:
         instance = algo.TOPPRA(constraints, path, gridpoints=grid, solver_wrapper="seidel")
         _, sd, _ = instance.compute_parameterization(0.0, 0.0)
@@ -447,16 +459,56 @@ def _object_constraint_class():
             self.identical = True
             self._F = np.vstack((np.eye(3), -np.eye(3)))
             self._g = np.full(6, float(a_max))
-            self.set_discretization_type(constraint.DiscretizationType.Interpolation)
             self._format_string = f"    Object acceleration limit: {a_max} m/s^2 per axis\n"
 
         def compute_constraint_params(self, path, gridpoints):
             a, b = self._dp(gridpoints), self._ddp(gridpoints)
-            return constraint.canlinear_colloc_to_interpolate(
-                a, b, np.zeros_like(a), self._F, self._g, None, None, gridpoints, identical=True
-            )
+            return a, b, np.zeros_like(a), self._F, self._g, None, None
 
     return ObjectAccelerationConstraint
+
+
+@lru_cache(maxsize=1)
+def _three_point_class():
+    """Wrapper enforcing a collocation constraint at both ends and the middle of every grid interval."""
+    _, _, constraint = _toppra()
+
+    class ThreePointConstraint(constraint.LinearConstraint):
+        """Canonical linear constraint ``a(s) u + b(s) x + c(s) = v, F v <= g`` on stage ``i``
+        at ``s_i``, ``(s_i + s_{i+1}) / 2`` and ``s_{i+1}``.
+
+        On stage ``i`` the path acceleration ``u`` is constant, so ``x`` at a
+        distance ``d`` past ``s_i`` is ``x + 2 d u``: the constraint there is
+        ``(a + 2 d b) u + b x + c``, linear in ``(u, x)``. TOPPRA's
+        interpolation scheme uses the two ends; the midpoint cuts the
+        overshoot between grid points. ``base`` must be pointwise in ``s``
+        (its parameters at any ``s`` array), with identical ``F``, ``g``.
+        """
+
+        def __init__(self, base):
+            super().__init__()
+            base.set_discretization_type(constraint.DiscretizationType.Collocation)
+            self.base = base
+            self.dof = base.get_dof()
+            self.identical = True
+            self._format_string = "    Three-point version of:\n" + base._format_string
+
+        def compute_constraint_params(self, path, gridpoints):
+            a, b, c, F, g, _, _ = self.base.compute_constraint_params(path, gridpoints)
+            mid = 0.5 * (gridpoints[:-1] + gridpoints[1:])
+            am, bm, cm, _, _, _, _ = self.base.compute_constraint_params(path, mid)
+            d = np.diff(gridpoints)[:, None]
+            m = a.shape[1]
+            A, B, C = (np.tile(v, (1, 3)) for v in (a, b, c))  # last stage: its own point only
+            A[:-1, m : 2 * m], B[:-1, m : 2 * m], C[:-1, m : 2 * m] = am + d * bm, bm, cm
+            A[:-1, 2 * m :], B[:-1, 2 * m :], C[:-1, 2 * m :] = a[1:] + 2.0 * d * b[1:], b[1:], c[1:]
+            k = F.shape[0]
+            F3 = np.zeros((3 * k, 3 * m))
+            for j in range(3):
+                F3[j * k : (j + 1) * k, j * m : (j + 1) * m] = F
+            return A, B, C, F3, np.tile(g, 3), None, None
+
+    return ThreePointConstraint
 
 
 def _slerp_rows(q1: np.ndarray, q2: np.ndarray, f) -> np.ndarray:
