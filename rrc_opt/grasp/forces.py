@@ -763,15 +763,18 @@ class _ForceQP:
             except np.linalg.LinAlgError:
                 self.active = None
                 return None
-            self.kkt_bounds = np.concatenate([self.u[upper], self.l[lower]])
-        rhs = np.concatenate([np.zeros(nv), b, self.kkt_bounds])
-        sol = self.kkt @ rhs
-        x, nu = sol[:nv], sol[nv + ne :]
+            self.kkt_rhs = np.concatenate([np.zeros(nv + ne), self.u[upper], self.l[lower]])
+            self.kkt_tol = None
+        if self.kkt_tol != tol:
+            self.kkt_tol = tol
+            self.u_tol, self.l_tol = self.u + tol, self.l - tol
+            # Multiplier signs: >= 0 on upper bounds, <= 0 on lower bounds (H x + A^T y + C_a^T nu = 0).
+            self.nu_sign = np.concatenate([-np.ones(len(upper)), np.ones(len(lower))])
+        self.kkt_rhs[nv : nv + ne] = b
+        sol = self.kkt @ self.kkt_rhs
+        x = sol[:nv]
         cx = self.C @ x
-        if np.any(cx > self.u + tol) or np.any(cx < self.l - tol):
-            return None
-        # Multipliers: >= 0 on upper bounds, <= 0 on lower bounds (for H x + A^T y + C_a^T nu = 0).
-        if np.any(nu[: len(upper)] < -tol) or np.any(nu[len(upper) :] > tol):
+        if (cx > self.u_tol).any() or (cx < self.l_tol).any() or (sol[nv + ne :] * self.nu_sign > tol).any():
             return None
         return x
 
@@ -943,8 +946,8 @@ class WrenchDistributor:
             and fqp is not None
             and fqp.qp is not None
             and fqp.same is not None
-            and np.array_equal(fqp.same[0], pa)
-            and np.array_equal(fqp.same[1], na)
+            and (fqp.same[0] == pa).all()
+            and (fqp.same[1] == na).all()
         ):
             # The same contacts as the last solve (e.g. a rigid grasp given in the object frame):
             # only the wrench changes.
