@@ -402,10 +402,20 @@ class CollisionModel:
             object_pose: the object's :class:`~rrc_opt.Pose`, or None for no object.
             allowed: pairs of geometry names to skip (see :meth:`tip_contacts`).
         """
-        q, gd = self._update(q, object_pose, allowed)
-        if self._compute(q, gd, stop_at_first=True):
+        # The body of _update and _compute, inlined: this is the planners' inner loop.
+        q = as_array(q, (9,), "q")
+        with_object = object_pose is not None
+        gd = self._gdata.get((allowed, with_object)) if allowed.__class__ is frozenset else None
+        if gd is None:
+            gd = self._geometry_data(self._normalise_allowed(allowed), with_object)
+        m, d = self.model, self.data
+        pin.forwardKinematics(m, d, q)
+        pin.updateGeometryPlacements(m, d, self.geom_model, gd)
+        if with_object:
+            gd.oMg[self.object_id] = pin.SE3(object_pose.rotation, object_pose.position)
+        if pin.computeCollisions(self.geom_model, gd, True):
             return True
-        oMi = self.data.oMi
+        oMi = d.oMi
         penetration = self.wall.penetration
         ba, bb, br = self._wall_bound_np
         for jid in self._wall_joints:
