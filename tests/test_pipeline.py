@@ -6,7 +6,6 @@ import pytest
 
 from rrc_opt import CUBE, CUBOID, Pose, evaluate_state
 from rrc_opt.planning import PlanOptions, Planner
-from rrc_opt.traj import se3
 from rrc_opt.traj.optimize import OptOptions
 from rrc_opt.traj.timing import TimingOptions, fixed_rate_duration
 
@@ -46,7 +45,6 @@ def check_trajectory(robot, planner, plan, state, goal, timing: TimingOptions):
     assert np.abs(tau).max() <= 1.01 * (robot.torque_limit[0] - timing.torque_margin)
     # Contacts held and no collision at every sample.
     g = plan.grasp
-    sampler = planner.sampler(PlanOptions().grasp)
     tips = robot.fingertip_positions_batch(q)
     allowed = [(f"tip_{n}", o) for k, n in enumerate(("0", "120", "240")) if g.active[k] for o in ("object", "floor")]
     drift = 0.0
@@ -59,7 +57,6 @@ def check_trajectory(robot, planner, plan, state, goal, timing: TimingOptions):
     assert drift <= 1e-3
     # TOPPRA is no slower than tracking the same waypoints at a fixed rate within the same limits.
     assert traj.duration <= fixed_rate_duration(plan.joints, plan.positions, robot, timing) + 1e-9
-    del sampler
     return drift
 
 
