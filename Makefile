@@ -20,6 +20,10 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_model.py
+	$(PY) benchmarks/bench_grasp.py
+	$(PY) benchmarks/bench_forces.py
+	$(PY) benchmarks/bench_planning.py
+	$(PY) benchmarks/rrt_vs_optimised.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info
