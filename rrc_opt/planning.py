@@ -6,7 +6,9 @@ poses to the goal along which that grasp stays feasible
 (:func:`~rrc_opt.traj.rrt.plan_rrt`). The goal region grows with each grasp
 tried, geometrically from ``tolerance_min`` to ``tolerance_max`` (in RRC cost
 units) over ``max_attempts`` grasps, as in the RRC 2020 system. The first path
-found is shortcut and returned.
+found is shortcut and returned; when the budget or the grasps run out first,
+the path that came nearest the goal is returned as found when its end lies
+within ``tolerance_max``.
 
 Goal orientation: levels 1-3 ignore it; the object keeps its start orientation
 and the search runs over positions only. Level 4 plans to the goal
@@ -333,6 +335,12 @@ class Planner:
         if best is None:
             status = "budget_exceeded" if time.perf_counter() >= deadline else "no_feasible_grasp"
             return done(Plan(status))
+        # Out of budget or grasps: the goal region has grown to its largest size, which the path that
+        # came nearest the goal may reach.
+        tol = options.tolerance_max
+        if best.cost <= tol:
+            best.status, best.tolerance, best.produced_by = "success", tol, "rrt"
+            return done(best)
         if time.perf_counter() >= deadline:
             best.status = "budget_exceeded"
         return done(best)

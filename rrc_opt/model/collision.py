@@ -411,8 +411,10 @@ class CollisionModel:
         m, d = self.model, self.data
         pin.forwardKinematics(m, d, q)
         pin.updateGeometryPlacements(m, d, self.geom_model, gd)
-        if with_object:
-            gd.oMg[self.object_id] = pin.SE3(object_pose.rotation, object_pose.position)
+        if with_object:  # written in place: the element is a reference into the C++ vector
+            M = gd.oMg[self.object_id]
+            M.rotation = object_pose.rotation
+            M.translation = object_pose.position
         if pin.computeCollisions(self.geom_model, gd, True):
             return True
         oMi = d.oMi
