@@ -31,9 +31,11 @@ def run(n: int) -> dict:
     for obj in ("cube", "cuboid"):
         planner = Planner(obj)
         for variant in PLANNERS:
-            for level in (2, 3, 4):
+            # The cube's level 4 also from a start aligned by yaw only (no align-pitch): up to 180 deg tilts.
+            cases = [(2, None), (3, None), (4, None)] + ([(4, False)] if obj == "cube" else [])
+            for level, pitch in cases:
                 recs = []
-                for k, (state, goal) in enumerate(problems(obj, level, n)):
+                for k, (state, goal) in enumerate(problems(obj, level, n, pitch_align=pitch)):
                     opts = PlanOptions(seed=k, rrt=RRTOptions(planner=variant), mode="rrt_only", timing=None)
                     plan = planner.plan(state, goal, opts)
                     recs.append((plan.found, plan.cost, plan.stats["time_total"], plan.stats["nodes"],
@@ -53,8 +55,9 @@ def run(n: int) -> dict:
                     "checks_median": float(np.median([r[4] for r in recs])),
                     "grasps_tried_mean": float(np.mean([r[5] for r in recs])),
                 }
-                results[f"{obj}/{variant}/level{level}"] = entry
-                rows.append((obj, variant, level, f"{entry['success_rate']:.2f}", f"{entry['cost_median']:.4f}",
+                label = f"{level}" if pitch is None else f"{level} yaw only"
+                results[f"{obj}/{variant}/level{label.replace(' ', '_')}"] = entry
+                rows.append((obj, variant, label, f"{entry['success_rate']:.2f}", f"{entry['cost_median']:.4f}",
                              f"{entry['cost_le_0.01']:.2f}", f"{entry['time_ms_median']:.1f}", f"{entry['time_ms_p95']:.1f}",
                              f"{entry['nodes_median']:.0f}", f"{entry['checks_median']:.0f}"))
                 print(*rows[-1], flush=True)
