@@ -18,6 +18,7 @@ from rrc_opt.errors import InvalidInputError
 from rrc_opt.grasp import ForceResult, WrenchDistributor, force_closure_margin, is_force_closure
 from rrc_opt.grasp.forces import friction_cone_edges, grasp_matrix, primitive_wrenches
 from rrc_opt.model.objects import CUBE, CUBOID
+from verify import lambda_min_lp
 
 MU = 0.5
 G_ACC = 9.81
@@ -42,18 +43,7 @@ def ref_wrenches(points, normals, mu=MU, n_edges=4, scale=None):
     return np.concatenate([E, T], axis=2).reshape(-1, 6).T
 
 
-def ref_lambda_min(W):
-    """max t s.t. W lam = 0, sum lam = 1, lam >= t (lam free), by HiGHS; None if infeasible."""
-    N = W.shape[1]
-    c = np.zeros(N + 1)
-    c[-1] = -1.0
-    A_eq = np.zeros((7, N + 1))
-    A_eq[:6, :N] = W
-    A_eq[6, :N] = 1.0
-    b_eq = np.r_[np.zeros(6), 1.0]
-    A_ub = np.hstack([-np.eye(N), np.ones((N, 1))])
-    r = linprog(c, A_ub=A_ub, b_ub=np.zeros(N), A_eq=A_eq, b_eq=b_eq, bounds=[(None, None)] * (N + 1), method="highs")
-    return float(r.x[-1]) if r.status == 0 else None
+ref_lambda_min = lambda_min_lp
 
 
 def ref_closure(W, band=1e-7):

@@ -31,7 +31,8 @@ def box_distance(points, position, quat, half):
 
 
 def force_closure_lp(points, inward, mu, n_edges=4):
-    """Origin strictly inside the convex hull of the primitive wrenches (SciPy LP: max t, W l = 0, sum l = 1, l >= t)."""
+    """Origin strictly inside the convex hull of the primitive wrenches (SciPy LP: max t, W l = 0, sum l = 1, l >= t),
+    with cone edges built here, not by the library."""
     cols = []
     scale = np.max(np.linalg.norm(points, axis=1))
     for p, n in zip(points, inward):
@@ -44,18 +45,22 @@ def force_closure_lp(points, inward, mu, n_edges=4):
             f = n + mu * (np.cos(th) * a + np.sin(th) * b)
             cols.append(np.concatenate([f, np.cross(p, f) / scale]))
     W = np.array(cols).T
-    m = W.shape[1]
-    # variables: lambda (m), t ; maximise t
-    c = np.zeros(m + 1)
+    t = lambda_min_lp(W)
+    return t is not None and t > 1e-9
+
+
+def lambda_min_lp(W):
+    """max t s.t. W lam = 0, sum lam = 1, lam >= t (lam free), by SciPy's HiGHS; None if infeasible."""
+    N = W.shape[1]
+    c = np.zeros(N + 1)
     c[-1] = -1.0
-    A_eq = np.zeros((7, m + 1))
-    A_eq[:6, :m] = W
-    A_eq[6, :m] = 1.0
-    b_eq = np.zeros(7)
-    b_eq[6] = 1.0
-    A_ub = np.hstack([-np.eye(m), np.ones((m, 1))])  # t - lambda <= 0
-    res = linprog(c, A_ub=A_ub, b_ub=np.zeros(m), A_eq=A_eq, b_eq=b_eq, bounds=[(0, None)] * m + [(None, None)])
-    return res.status == 0 and -res.fun > 1e-9
+    A_eq = np.zeros((7, N + 1))
+    A_eq[:6, :N] = W
+    A_eq[6, :N] = 1.0
+    b_eq = np.r_[np.zeros(6), 1.0]
+    A_ub = np.hstack([-np.eye(N), np.ones((N, 1))])
+    r = linprog(c, A_ub=A_ub, b_ub=np.zeros(N), A_eq=A_eq, b_eq=b_eq, bounds=[(None, None)] * (N + 1), method="highs")
+    return float(r.x[-1]) if r.status == 0 else None
 
 
 def collision_free(cm, q, pose, allowed):
