@@ -298,7 +298,8 @@ class Planner:
                 break
             stats["grasps_tried"] += 1
             tol = options.tolerance(attempt)
-            checker = PoseChecker(self._realiser(sampler, grasp), options.rrt.max_joint_step, options.rrt.edge_resolution)
+            realise = self._realiser(sampler, grasp)
+            checker = PoseChecker(realise, options.rrt.max_joint_step, options.rrt.edge_resolution)
             opt_time = deadline - time.perf_counter() >= options.optimize.max_time
             if options.mode == "opt_first" and opt_time:
                 guess = self._straight_guess(sampler, grasp, start, target, options)
@@ -307,8 +308,10 @@ class Planner:
                 if P is not None:
                     return done(Plan("success", grasp, P, Q, J, cost=cost(P[-1], Q[-1]), tolerance=tol, produced_by="opt"))
             tr = time.perf_counter()
+            # The goal tree's root: the grasp held at the goal target (IK seeded from the grasp).
+            j_goal = realise(*target, grasp.q) if options.rrt.planner == "birrt" else None
             res = plan_rrt(checker, (start.position, start.orientation, grasp.q), target, cost, tol, sample_pose,
-                           rng, options.rrt, deadline)
+                           rng, options.rrt, deadline, goal_joints=j_goal)
             stats["time_rrt"] += time.perf_counter() - tr
             stats["nodes"] += res.nodes
             stats["checks"] += res.checks

@@ -5,15 +5,50 @@ import pytest
 
 from rrc_opt import CUBE, CUBOID, InvalidInputError, Pose, sample_initial_pose
 from rrc_opt.grasp.grasp import Grasp, contacts_from_fingertips
-from rrc_opt.grasp.sampler import GraspOptions, GraspSampler, heuristic_contacts
+from rrc_opt.grasp.sampler import GraspOptions, GraspSampler, axis_contacts, heuristic_contacts, pinch_holds
 from rrc_opt.task import ARENA_RADIUS
 
-from verify import force_closure_lp, verify_grasp_at
+from verify import box_distance, force_closure_lp, squeeze_lp, verify_grasp_at
 
 
 @pytest.fixture(scope="module", params=["cube", "cuboid"])
 def sampler(request, robot):
     return GraspSampler(robot, request.param)
+
+
+def test_pinch_holds_agrees_with_a_squeeze_lp():
+    """On random contact pairs (opposite and adjacent faces): a pinch the library accepts can squeeze the
+    object inside a pyramid circumscribing the cone, and one it rejects cannot inside an inscribed one."""
+    rng = np.random.default_rng(5)
+    disagree = 0
+    for obj in (CUBE, CUBOID):
+        for _ in range(400):
+            pts, outward, _ = obj.sample_surface(2, rng, 0.002)
+            ok = pinch_holds(pts[0], -outward[0], pts[1], -outward[1], obj.friction)
+            if ok:
+                assert squeeze_lp(pts, -outward, obj.friction, circumscribed=True)
+            else:
+                disagree += squeeze_lp(pts, -outward, obj.friction, n_edges=64, circumscribed=False)
+    assert disagree == 0
+
+
+def test_axis_contacts_pinch_on_the_surface():
+    rng = np.random.default_rng(6)
+    for obj in (CUBE, CUBOID):
+        for _ in range(200):
+            axis = rng.normal(size=3)
+            sets = axis_contacts(obj, axis, 0.004)
+            assert len(sets) == 4
+            for pts, inward in sets:
+                np.testing.assert_allclose(box_distance(pts, np.zeros(3), [0, 0, 0, 1.0], obj.half_size), 0, atol=1e-12)
+                assert np.all(np.abs(pts[:2]) <= obj.half_size + 1e-12)
+                assert squeeze_lp(pts[:2], inward[:2], obj.friction, circumscribed=False)
+            # Within the friction cone the pinch line is the axis itself.
+            u = axis / np.linalg.norm(axis)
+            d = sets[0][0][0] - sets[0][0][1]
+            cos_normal = abs(d @ sets[0][1][0]) / np.linalg.norm(d)
+            if cos_normal > 1 / np.sqrt(1 + (0.9 * obj.friction) ** 2) + 1e-9 and np.all(np.abs(sets[0][0][0]) < obj.half_size - 0.004):
+                assert abs(abs(d @ u) / np.linalg.norm(d) - 1) < 1e-9
 
 
 def test_heuristic_sets_are_on_the_surface_and_in_force_closure():
@@ -56,8 +91,7 @@ def test_sampled_grasps_pass_independent_checks(robot, sampler):
                 assert force_closure_lp(g.points, g.normals, obj.friction)
             else:
                 partial += 1
-                a, b = g.normals[g.active]
-                assert a @ b < -0.9  # two fingers on opposite faces
+                assert squeeze_lp(g.points[g.active], g.normals[g.active], obj.friction)  # the two tips pinch
     print(f"{obj.name}: grasps found for {found}/{total} poses, {partial} partial grasps among those checked")
     assert found / total >= 0.9
     assert partial > 0  # the two-finger grasps are exercised (and re-verified) too

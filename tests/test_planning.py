@@ -8,7 +8,7 @@ from rrc_opt.planning import PlanOptions, Planner, goal_cost_function
 from rrc_opt.task import ARENA_RADIUS, resting_orientation
 from rrc_opt.traj import se3
 from rrc_opt.traj.optimize import OptOptions
-from rrc_opt.traj.rrt import RRTOptions
+from rrc_opt.traj.rrt import PLANNERS, RRTOptions
 
 from verify import box_distance, collision_free, tips_pinocchio
 
@@ -108,6 +108,20 @@ def test_paths_pass_independent_verification(robot, planner, level, mode):
             else:
                 assert plan.produced_by in ("opt", "rrt+opt", "rrt")
                 assert len(plan.stats["opt_status"]) >= 1
+    assert found >= 5
+
+
+@pytest.mark.parametrize("variant", PLANNERS)
+def test_every_planner_variant_passes_independent_verification(robot, planner, variant):
+    opts = PlanOptions(budget=5.0, seed=4, mode="rrt_only", timing=None, rrt=RRTOptions(planner=variant))
+    found = 0
+    for seed in range(6):
+        state, goal = problem(planner.obj, 4, seed, robot)
+        plan = planner.plan(state, goal, opts)
+        _OPTIONS[id(plan)] = opts
+        if plan.found:
+            found += 1
+            verify_path(robot, planner, plan, state, goal)
     assert found >= 5
 
 

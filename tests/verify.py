@@ -49,6 +49,28 @@ def force_closure_lp(points, inward, mu, n_edges=4):
     return t is not None and t > 1e-9
 
 
+def squeeze_lp(points, inward, mu, n_edges=64, circumscribed=True):
+    """Whether two contacts can squeeze the object in equilibrium: forces in their friction pyramids
+    (``n_edges`` edges, circumscribing the cone or inscribed in it), summing to zero force and torque,
+    with unit normal force at the first contact (SciPy LP)."""
+    mu_edge = mu / np.cos(np.pi / n_edges) if circumscribed else mu
+    E = []
+    for n in inward:
+        n = n / np.linalg.norm(n)
+        a = np.cross(n, [1.0, 0, 0]) if abs(n[0]) < 0.9 else np.cross(n, [0, 1.0, 0])
+        a /= np.linalg.norm(a)
+        b = np.cross(n, a)
+        th = 2 * np.pi * np.arange(n_edges) / n_edges
+        E.append(n[None] + mu_edge * (np.cos(th)[:, None] * a + np.sin(th)[:, None] * b))
+    cols = [np.concatenate([e, np.cross(p, e)], axis=1) for p, e in zip(points, E)]
+    A = np.concatenate(cols).T  # (6, 2 n_edges)
+    normal = np.concatenate([E[0] @ (inward[0] / np.linalg.norm(inward[0])), np.zeros(n_edges)])
+    A_eq = np.vstack([A, normal])
+    b_eq = np.r_[np.zeros(6), 1.0]
+    r = linprog(np.zeros(A.shape[1]), A_eq=A_eq, b_eq=b_eq, bounds=[(0, None)] * A.shape[1], method="highs")
+    return r.status == 0
+
+
 def lambda_min_lp(W):
     """max t s.t. W lam = 0, sum lam = 1, lam >= t (lam free), by SciPy's HiGHS; None if infeasible."""
     N = W.shape[1]

@@ -3,7 +3,8 @@
 Candidates come from (a) predefined heuristic contact sets of each object,
 (b) random contact points on the object's faces, away from the edges, and,
 when the grasp must also hold at a goal pose, (c) contacts on the axis of the
-rotation from the start to the goal (:func:`axis_contacts`), tried first. Every
+rotation from the start to the goal and on the line that is horizontal at both
+poses (:func:`axis_contacts`), tried first. Every
 assignment of fingers to contacts is considered; each is realised by
 closed-form IK seeded from the current configuration, then ranked by its score
 
@@ -34,7 +35,7 @@ from ..task import ARENA_RADIUS, Pose, as_rng
 from .forces import is_force_closure
 from .grasp import Grasp
 
-__all__ = ["GraspSampler", "GraspOptions", "heuristic_contacts", "axis_contacts"]
+__all__ = ["GraspSampler", "GraspOptions", "heuristic_contacts", "axis_contacts", "pinch_holds"]
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
@@ -51,7 +52,7 @@ class GraspOptions:
         edge_margin: distance [m] of random contacts from the face edges; None
             picks 0.3 x the smallest face half-width, at most 8 mm.
         use_heuristics: yield the predefined contact sets first.
-        allow_partial: also yield two-finger grasps on opposite faces.
+        allow_partial: also yield two-finger grasps whose contacts pinch the object (:func:`pinch_holds`).
         partial_penalty: score added per inactive finger [rad].
         floor_tolerance: how far [m] a fingertip sphere may reach below the floor plane
             (the tips may touch the floor, as when grasping a flat cuboid).
@@ -121,13 +122,17 @@ def heuristic_contacts(obj) -> list[tuple[np.ndarray, np.ndarray]]:
     return sets
 
 
-def axis_contacts(obj, axis, margin: float) -> list[tuple[np.ndarray, np.ndarray]]:
+def axis_contacts(obj, axis, margin: float, friction: float | None = None) -> list[tuple[np.ndarray, np.ndarray]]:
     """Contact sets for turning the object about ``axis`` (3,) (object frame, through its centre).
 
-    Two contacts where the axis leaves the box (the object turns about the line
-    through them, like a knob), moved inside the faces by ``margin`` [m] from the
-    edges, and a third contact at the centre of each face that the axis does not
-    leave through (up to four sets). Empty for a zero axis.
+    Two contacts on the line through the centre along the axis, where it leaves
+    the box through a pair of opposite faces (the object turns about the line
+    through them, like a knob). Where the line meets a face outside the friction
+    cone (angle to the normal above atan(``friction``), default the object's),
+    it is tilted towards the face normal to 0.9 x the cone's half-angle, so that
+    the two tips can pinch the object; the points are kept ``margin`` [m] inside
+    the face edges. The third contact is the centre of each face that the line
+    does not leave through (up to four sets). Empty for a zero axis.
     """
     obj = get_object(obj)
     h = obj.half_size
@@ -136,25 +141,39 @@ def axis_contacts(obj, axis, margin: float) -> list[tuple[np.ndarray, np.ndarray
     if n < 1e-9:
         return []
     u = u / n
-    with np.errstate(divide="ignore"):
-        t = float(np.min(np.where(np.abs(u) > 1e-12, h / np.abs(u), np.inf)))
     ax = int(np.argmax(np.abs(u) / h))
-    N = obj.face_normals
+    mu = obj.friction if friction is None else float(friction)
+    tangential = u.copy()
+    tangential[ax] = 0.0
+    t_norm = float(np.linalg.norm(tangential)) / abs(u[ax])  # tan of the angle to the face normal
+    if t_norm > 0.9 * mu:
+        u = u * (0.9 * mu / t_norm)
+        u[ax] = np.sign(u[ax])
+    pt = u * (h[ax] / abs(u[ax]))
     lim = np.maximum(h - margin, 0.0)
-    pair = []
-    for sign in (1.0, -1.0):
-        pt = np.clip(sign * t * u, -lim, lim)
-        pt[ax] = np.sign(sign * u[ax]) * h[ax]
-        pair.append(pt)
+    pt = np.clip(pt, -lim, lim)
+    pt[ax] = np.sign(u[ax]) * h[ax]
+    N = obj.face_normals
     f_pos = 2 * ax + (0 if u[ax] > 0 else 1)
     f_neg = 2 * ax + (1 if u[ax] > 0 else 0)
     sets = []
     for third in range(6):
         if third in (f_pos, f_neg):
             continue
-        pts = np.array([pair[0], pair[1], N[third] * h])
+        pts = np.array([pt, -pt, N[third] * h])
         sets.append((pts, -N[[f_pos, f_neg, third]]))
     return sets
+
+
+def pinch_holds(p_a, n_a, p_b, n_b, friction: float) -> bool:
+    """Whether two point contacts (points (3,), inward normals (3,)) can pinch: the line between them
+    lies inside both friction cones (half-angle atan(``friction``))."""
+    d = np.subtract(p_b, p_a)
+    L = float(np.linalg.norm(d))
+    if L < 1e-12:
+        return False
+    c = 1.0 / math.sqrt(1.0 + friction * friction)  # cos of the cone's half-angle
+    return bool(d @ n_a >= c * L and -(d @ n_b) >= c * L)
 
 
 class GraspSampler:
@@ -260,7 +279,12 @@ class GraspSampler:
             # Rotation from the start to the goal, as an axis in the object frame.
             R_rel = object_pose.rotation.T @ goal_pose.rotation
             w = np.array([R_rel[2, 1] - R_rel[1, 2], R_rel[0, 2] - R_rel[2, 0], R_rel[1, 0] - R_rel[0, 1]])
+            # ... and the line that is horizontal both at the start and at the goal (a pinch that tilts
+            # the object about it keeps both tips above the floor).
+            level = np.cross(object_pose.rotation[2], goal_pose.rotation[2])
             sets = axis_contacts(self.obj, w, self.edge_margin)
+            if np.linalg.norm(level) > 0.1:
+                sets += axis_contacts(self.obj, level, self.edge_margin)
             if sets:
                 batches.append(("axis", sets))
         if self.options.use_heuristics:
@@ -285,37 +309,45 @@ class GraspSampler:
     def _batch(self, sets, source, pose, q0, deadline, goal_pose=None) -> Iterator[Grasp]:
         opts = self.options
         R, p = pose.rotation, pose.position
-        cands = []
-        for s, (pts, inward) in enumerate(sets):
-            local = pts - inward * self.tip_radius
-            targets = local @ R.T + p
-            goal_targets = None if goal_pose is None else local @ goal_pose.rotation.T + goal_pose.position
-            # IK of every contact for every finger, shared by the assignments (at the goal seeded from the start).
-            sol, gsol = {}, {}
-            for c in range(3):
-                for k in range(3):
-                    r = self.robot._ik_one(k, targets[c], q0[3 * k : 3 * k + 3], 1e-6)
-                    sol[c, k] = r.q if r.success else None
-                    if goal_targets is not None and r.success:
-                        rg = self.robot._ik_one(k, goal_targets[c], r.q, 1e-6)
-                        gsol[c, k] = rg.q if rg.success else None
+        S = len(sets)
+        PTS = np.array([c[0] for c in sets]).reshape(S, 3, 3)
+        NRM = np.array([c[1] for c in sets]).reshape(S, 3, 3)
+        local = (PTS - NRM * self.tip_radius).reshape(-1, 3)
+        # IK of every contact for every finger, batched and shared by the assignments (at the goal seeded
+        # from the start): sol[s, contact, finger] (3,), ok[s, contact, finger].
+        sol = np.empty((S, 3, 3, 3))
+        gsol = np.empty((S, 3, 3, 3))
+        ok = np.empty((S, 3, 3), dtype=bool)
+        for k in range(3):
+            qk, okk, _ = self.robot.ik_finger_batch(k, local @ R.T + p, q0[3 * k : 3 * k + 3])
             if goal_pose is not None:  # a finger only counts where it holds at both poses
-                sol = {key: (v if gsol.get(key) is not None else None) for key, v in sol.items()}
+                qg, okg, _ = self.robot.ik_finger_batch(k, local @ goal_pose.rotation.T + goal_pose.position, qk)
+                gsol[:, :, k] = qg.reshape(S, 3, 3)
+                okk = okk & okg
+            sol[:, :, k] = qk.reshape(S, 3, 3)
+            ok[:, :, k] = okk.reshape(S, 3)
+        pinch = {}
+        cands = []
+        for s in range(S):
+            pts, inward = PTS[s], NRM[s]
             for perm in _PERMS:  # perm[k] = contact held by finger k
-                qs = [sol[perm[k], k] for k in range(3)]
-                if all(x is not None for x in qs):
+                held = [bool(ok[s, perm[k], k]) for k in range(3)]
+                qs = [sol[s, perm[k], k] for k in range(3)]
+                if all(held):
                     q = np.concatenate(qs)
                     score = float(np.linalg.norm(q - q0))
                     if goal_pose is not None:
-                        score += float(np.linalg.norm(np.concatenate([gsol[perm[k], k] for k in range(3)]) - q))
+                        score += float(np.linalg.norm(np.concatenate([gsol[s, perm[k], k] for k in range(3)]) - q))
                     cands.append((score, s, perm, (True, True, True), q))
                 if opts.allow_partial:
                     for drop in range(3):
                         keep = [k for k in range(3) if k != drop]
-                        if any(qs[k] is None for k in keep):
+                        if not (held[keep[0]] and held[keep[1]]):
                             continue
-                        a, b = (perm[k] for k in keep)
-                        if inward[a] @ inward[b] > -0.9:
+                        a, b = sorted(perm[k] for k in keep)
+                        if (s, a, b) not in pinch:
+                            pinch[s, a, b] = pinch_holds(pts[a], inward[a], pts[b], inward[b], self.obj.friction)
+                        if not pinch[s, a, b]:
                             continue
                         q = q0.copy()
                         for k in keep:
@@ -323,7 +355,7 @@ class GraspSampler:
                         active = tuple(k != drop for k in range(3))
                         score = float(np.linalg.norm(q - q0)) + opts.partial_penalty
                         if goal_pose is not None:
-                            score += float(np.sqrt(sum(np.sum((gsol[perm[k], k] - qs[k]) ** 2) for k in keep)))
+                            score += float(np.sqrt(sum(np.sum((gsol[s, perm[k], k] - qs[k]) ** 2) for k in keep)))
                         cands.append((score, s, perm, active, q))
         cands.sort(key=lambda c: c[0])
         closure = {}

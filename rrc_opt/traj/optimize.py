@@ -320,6 +320,8 @@ class TrajectoryOptimizer:
         if kind == "orientation" and qg @ Q[-1] < 0:
             qg = -qg
         ug = qg if kind != "long_axis" else np.append(_y_axis(qg), 0.0)
+        # IPOPT meets inequalities to within its constraint tolerance: aim 1 % inside the goal region.
+        eps_position, eps_angle = 0.99 * eps_position, 0.99 * eps_angle
         rot_bound = None
         if kind == "orientation":
             rot_bound = math.sin(eps_angle / 2) ** 2

@@ -4,9 +4,12 @@ Every node is an object pose with the joint configuration that holds the grasp
 there, found by IK seeded from its parent (joint continuity: consecutive
 configurations differ by at most ``max_joint_step`` per joint). Edges are
 checked at poses no farther apart than ``edge_resolution`` (pose distance, see
-:mod:`rrc_opt.traj.se3`). Two variants: ``"rrt"`` (goal-biased, one step per
-iteration) and ``"rrt_connect"`` (goal-biased, greedy: steps towards each
-sample until blocked).
+:mod:`rrc_opt.traj.se3`). Three variants: ``"rrt"`` (goal-biased, one step per
+iteration), ``"rrt_connect"`` (goal-biased, greedy: steps towards each sample
+until blocked) and ``"birrt"`` (bidirectional RRT-Connect: a second tree grows
+from the goal pose held by the grasp; each tree steers greedily towards a
+sample, or with probability ``goal_bias`` towards the other tree's newest
+node, and the other tree then steers greedily towards the new node).
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ __all__ = ["RRTOptions", "RRTResult", "PoseChecker", "plan_rrt", "shortcut", "pa
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
 
-PLANNERS = ("rrt", "rrt_connect")
+PLANNERS = ("rrt", "rrt_connect", "birrt")
 
 
 @dataclass(frozen=True)
@@ -145,6 +148,7 @@ class _Tree:
         self.parent = np.full(capacity, -1, dtype=int)
         self.cost = np.empty(capacity)
         self.n = 0
+        self.best = 0
 
     def add(self, p, q, j, parent, cost) -> int:
         i = self.n
@@ -175,6 +179,7 @@ def plan_rrt(
     rng: np.random.Generator,
     options: RRTOptions,
     deadline: float | None = None,
+    goal_joints: np.ndarray | None = None,
 ) -> RRTResult:
     """Search a path of object poses from ``start`` into the goal region ``cost <= tolerance``.
 
@@ -188,44 +193,106 @@ def plan_rrt(
         rng: random generator.
         options: :class:`RRTOptions`.
         deadline: ``time.perf_counter()`` value to stop at (default: now + options.budget).
+        goal_joints: (9,) joints holding the grasp at ``goal`` [rad]; needed by ``"birrt"``, which
+            otherwise runs as ``"rrt_connect"``.
     """
     t0 = time.perf_counter()
     deadline = t0 + options.budget if deadline is None else min(deadline, t0 + options.budget)
     checks0 = checker.checks
     tree = _Tree(options.max_nodes)
     p0, q0, j0 = start
-    best = tree.add(p0, q0, j0, -1, cost(p0, q0))
-    if tree.cost[best] <= tolerance:
-        return _result(tree, best, True, checker.checks - checks0, t0, 0)
+    tree.best = tree.add(p0, q0, j0, -1, cost(p0, q0))
+    if tree.cost[tree.best] <= tolerance:
+        return _result(tree, tree.best, True, checker.checks - checks0, t0, 0)
+    if options.planner == "birrt" and goal_joints is not None:
+        return _birrt(checker, tree, goal, np.asarray(goal_joints, float), cost, tolerance, sample, rng, options,
+                      deadline, t0, checks0)
     gp, gq = goal
-    connect = options.planner == "rrt_connect"
-    sp, sr = options.step_position, options.step_rotation
+    greedy = options.planner != "rrt"
     it = 0
     while tree.n < options.max_nodes and time.perf_counter() < deadline:
         it += 1
         tp, tq = (gp, gq) if rng.random() < options.goal_bias else sample(rng)
-        i = tree.nearest(tp, tq)
-        while True:
-            p, q = tree.P[i], tree.Q[i]
-            dpos = float(np.linalg.norm(tp - p))
-            ang = float(se3.rotation_angle(q, tq))
-            k = max(dpos / sp, ang / sr)
-            if k < 1e-9:
-                break
-            t = min(1.0, 1.0 / k)
-            P, Q = se3.interpolate(p, q, tp, tq, [t])
-            e = checker.edge(p, q, tree.J[i], P[0], Q[0])
-            if e is None:
-                break
-            c = cost(P[0], Q[0])
-            i = tree.add(P[0], Q[0], e[2][-1], i, c)
-            if c < tree.cost[best]:
-                best = i
-            if c <= tolerance:
-                return _result(tree, i, True, checker.checks - checks0, t0, it)
-            if not connect or t >= 1.0 or tree.n >= options.max_nodes or time.perf_counter() >= deadline:
-                break
-    return _result(tree, best, False, checker.checks - checks0, t0, it)
+        i, _ = _steer(checker, tree, tree.nearest(tp, tq), tp, tq, options, greedy, deadline, cost, tolerance)
+        if tree.cost[i] <= tolerance:
+            return _result(tree, i, True, checker.checks - checks0, t0, it)
+    return _result(tree, tree.best, False, checker.checks - checks0, t0, it)
+
+
+def _steer(checker, tree, i, tp, tq, options, greedy, deadline, cost=None, tolerance=-1.0):
+    """Extend ``tree`` from node ``i`` towards (tp, tq): one step, or steps until blocked when ``greedy``.
+
+    With ``cost``, tracks the tree's best node and stops at a node within ``tolerance``.
+    Returns (last node, whether it is at the target).
+    """
+    sp, sr = options.step_position, options.step_rotation
+    while True:
+        p, q = tree.P[i], tree.Q[i]
+        k = max(float(np.linalg.norm(tp - p)) / sp, float(se3.rotation_angle(q, tq)) / sr)
+        if k < 1e-9:
+            return i, True
+        t = min(1.0, 1.0 / k)
+        P, Q = se3.interpolate(p, q, tp, tq, [t])
+        e = checker.edge(p, q, tree.J[i], P[0], Q[0])
+        if e is None:
+            return i, False
+        c = cost(P[0], Q[0]) if cost is not None else math.inf
+        i = tree.add(P[0], Q[0], e[2][-1], i, c)
+        if c < tree.cost[tree.best]:
+            tree.best = i
+        if c <= tolerance or t >= 1.0:
+            return i, t >= 1.0
+        if not greedy or tree.n >= options.max_nodes or time.perf_counter() >= deadline:
+            return i, False
+
+
+def _birrt(checker, ta, goal, goal_joints, cost, tolerance, sample, rng, options, deadline, t0, checks0):
+    """Bidirectional RRT-Connect: a start tree and a goal tree, grown in turn towards random samples and
+    then greedily towards each other. A connection is accepted once the goal tree's branch, walked from the
+    meeting pose to the goal, passes the edge checks forward from the start tree's configuration."""
+    gp, gq = goal
+    tb = _Tree(options.max_nodes)
+    tb.best = tb.add(gp, gq, goal_joints, -1, cost(gp, gq))
+    start_tree, it = ta, 0
+    while ta.n + tb.n < options.max_nodes and time.perf_counter() < deadline:
+        it += 1
+        # Goal bias: steer towards the other tree's newest node.
+        tp, tq = (tb.P[tb.n - 1], tb.Q[tb.n - 1]) if rng.random() < options.goal_bias else sample(rng)
+        is_start, n0 = ta is start_tree, ta.n
+        i, _ = _steer(checker, ta, ta.nearest(tp, tq), tp, tq, options, True, deadline,
+                      cost if is_start else None, tolerance)
+        if is_start and ta.cost[i] <= tolerance:
+            return _result(ta, i, True, checker.checks - checks0, t0, it)
+        if ta.n > n0:
+            j, met = _steer(checker, tb, tb.nearest(ta.P[i], ta.Q[i]), ta.P[i], ta.Q[i], options, True, deadline)
+            if met:
+                s, g = (i, j) if is_start else (j, i)
+                sa, sb = (ta, tb) if is_start else (tb, ta)
+                path = _join(checker, sa, s, sb, g)
+                if path is not None:
+                    return RRTResult(True, *path, float(cost(path[0][-1], path[1][-1])), ta.n + tb.n,
+                                     checker.checks - checks0, time.perf_counter() - t0, it)
+        ta, tb = tb, ta
+    return _result(start_tree, start_tree.best, False, checker.checks - checks0, t0, it)
+
+
+def _join(checker, sa, i, sb, j):
+    """Start-tree path to node ``i`` followed by the goal-tree branch from node ``j`` (same pose) to its
+    root, re-checked forward; None when a forward check fails."""
+    P, Q, J = sa.path(i)
+    Pb, Qb, _ = sb.path(j)
+    Pb, Qb = Pb[::-1][1:], Qb[::-1][1:]
+    Ps, Qs, Js = [P], [Q], [J]
+    p, q, jq = P[-1], Q[-1], J[-1]
+    for k in range(len(Pb)):
+        e = checker.edge(p, q, jq, Pb[k], Qb[k])
+        if e is None:
+            return None
+        p, q, jq = Pb[k], Qb[k], e[2][-1]
+        Ps.append(Pb[k][None])
+        Qs.append(Qb[k][None])
+        Js.append(jq[None])
+    return np.concatenate(Ps), np.concatenate(Qs), np.concatenate(Js)
 
 
 def _result(tree: _Tree, i: int, found: bool, checks: int, t0: float, it: int) -> RRTResult:
