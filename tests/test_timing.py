@@ -1,5 +1,6 @@
 """TOPPRA time parametrisation: limits, waypoints and derivatives checked on the 1 kHz samples."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -94,6 +95,7 @@ def test_option_defaults():
         dict(grid_points=100.0),
         dict(grid_points=True),
         dict(use_torque="yes"),
+        dict(profile="fast"),
     ],
 )
 def test_bad_options_raise(kwargs):
@@ -345,3 +347,52 @@ def test_evaluation_shapes_and_clamping(robot):
     for rate in (0.0, -5.0, math.nan, "fast"):
         with pytest.raises(InvalidInputError):
             traj.sample(rate)
+
+
+# ---------------------------------------------------------------------------- smooth profile
+@pytest.mark.parametrize("opt", list(OPTIONS))
+@pytest.mark.parametrize("n, amp, seed", [(10, 0.0, 0), (50, 0.3, 3)])
+def test_smooth_profile_at_1khz(robot, opt, n, amp, seed):
+    options = dataclasses.replace(OPTIONS[opt], profile="smooth")
+    Q, P, R = make_path(robot, np.random.default_rng(seed), n, amp)
+    res = time_parametrize(Q, P, R, robot, options)
+    assert res.ok, res.status
+    traj = res.trajectory
+    S = traj.sample()
+    q, dq, ddq = S["q"], S["dq"], S["ddq"]
+    np.testing.assert_allclose(q[[0, -1]], Q[[0, -1]], atol=1e-9)
+    np.testing.assert_allclose(dq[[0, -1]], 0.0, atol=1e-12)
+    np.testing.assert_allclose(ddq[[0, -1]], 0.0, atol=1e-9)  # starts and stops without an acceleration step
+    np.testing.assert_allclose(traj.q(traj.waypoint_times), Q, atol=1e-6)
+    # Limits within 1 %, and the slowest of them reached (the duration is the smallest that keeps them).
+    tau = torques(robot, S)
+    acc = object_accelerations(S)
+    usage = [np.abs(dq).max() / options.velocity_limit, np.abs(ddq).max() / options.acceleration_limit,
+             np.abs(tau).max() / (TAU_MAX - options.torque_margin), np.abs(acc).max() / options.object_acceleration_limit]
+    assert max(usage) <= 1.01 and max(usage) >= 0.98
+    # Never faster than the time-optimal profile under the same limits; much smoother.
+    fast = time_parametrize(Q, P, R, robot, OPTIONS[opt]).trajectory
+    assert traj.duration >= 0.999 * fast.duration
+    jerk = lambda S: np.sqrt(np.mean((np.diff(S["ddq"], axis=0) / np.diff(S["t"])[:, None]) ** 2))  # noqa: E731
+    assert jerk(S) < jerk(fast.sample())
+    # ddq continuous: steps between samples bounded by the jerk of the polynomial scaling.
+    assert np.abs(np.diff(ddq, axis=0)).max() < 0.05 * max(1.0, np.abs(ddq).max())
+    # Derivatives and the inverse of s(t) by central differences.
+    t = np.random.default_rng(1).uniform(0.01, traj.duration - 0.01, 100)
+    h = 1e-6
+    np.testing.assert_allclose(traj.dq(t), (traj.q(t + h) - traj.q(t - h)) / (2 * h), atol=1e-6)
+    np.testing.assert_allclose(traj.ddq(t), (traj.dq(t + h) - traj.dq(t - h)) / (2 * h), atol=1e-4)
+    np.testing.assert_allclose(traj.time_at(traj.path_state(t)[0]), t, atol=1e-9)
+
+
+def test_smooth_straight_line_closed_form(robot):
+    """On a straight joint line the minimum-jerk scaling peaks at 1.875 D / T in velocity and at
+    10 / sqrt(3) D / T^2 in acceleration: T = max(1.875 D / v, sqrt(5.7735 D / a))."""
+    q0, q1 = np.tile([0.3, 0.4, -2.0], 3), np.tile([0.7, 0.6, -1.6], 3)
+    q1[4] = 0.9  # D = 0.5 rad on joint 4
+    Q = q0 + np.linspace(0.0, 1.0, 20)[:, None] * (q1 - q0)
+    P, R = np.zeros((20, 3)), np.tile([0.0, 0.0, 0.0, 1.0], (20, 1))
+    for v, a in ((2.0, 20.0), (10.0, 5.0)):
+        res = time_parametrize(Q, P, R, robot, TimingOptions(velocity_limit=v, acceleration_limit=a, use_torque=False,
+                                                             profile="smooth"))
+        assert res.trajectory.duration == pytest.approx(max(1.875 * 0.5 / v, math.sqrt(10 / math.sqrt(3) * 0.5 / a)), rel=1e-4)

@@ -39,6 +39,15 @@ points, the midpoint row brings that under 1 % (checked on 1 kHz samples by
 the tests) for about 40 % more solve time. The spline's knots are grid points
 because ``|q''|`` peaks there. ``ddq`` is piecewise continuous: it jumps at the
 grid times; ``q`` and ``dq`` are continuous.
+
+Smooth profile (``profile="smooth"``). The minimum-jerk time scaling
+``s(t) = 10 u^3 - 15 u^4 + 6 u^5``, ``u = t / T``, starts and ends with zero
+path velocity and acceleration, and ``ddq`` is continuous (the jerk is bounded,
+with steps where the spline's third derivative steps). Velocities scale with
+``1 / T`` and accelerations with ``1 / T^2``, and the torque is gravity plus a
+part scaling with ``1 / T^2``, so the smallest ``T`` that keeps every limit
+above is a maximum of closed-form bounds over 1001 samples of ``u``. It is
+never faster than TOPPRA under the same limits.
 """
 
 from __future__ import annotations
@@ -62,6 +71,7 @@ __all__ = [
     "TimingResult",
     "time_parametrize",
     "fixed_rate_duration",
+    "PROFILES",
     "DUPLICATE_TOLERANCE",
     "JOINT_LIMIT_TOLERANCE",
 ]
@@ -73,6 +83,10 @@ DUPLICATE_TOLERANCE = 1e-6
 """Consecutive waypoints closer than this in joint space [rad] are merged."""
 JOINT_LIMIT_TOLERANCE = 1e-3
 """Largest excursion [rad] of the joint spline beyond the joint limits accepted as ok."""
+PROFILES = ("time_optimal", "smooth")
+"""Time-scaling laws of :class:`TimingOptions`."""
+_SMOOTH_SAMPLES = 1001
+"""Samples of the smooth time scaling at which its limits are evaluated."""
 _SPLINE_CHECK_SAMPLES = 16
 """Samples per waypoint interval when checking the spline against the joint limits."""
 
@@ -91,6 +105,10 @@ class TimingOptions:
         grid_points: about how many TOPPRA grid points along the path (>= 2);
             every waypoint is one, so a path with more waypoints gets more.
         use_torque: whether to add the joint-torque constraint.
+        profile: ``"time_optimal"`` (TOPPRA) or ``"smooth"``: the minimum-jerk
+            time scaling ``s = 10 u^3 - 15 u^4 + 6 u^5``, ``u = t / T``, with the
+            smallest ``T`` that keeps the same limits (closed form, see
+            :func:`time_parametrize`); slower, with continuous accelerations.
     """
 
     velocity_limit: float = 3.0
@@ -99,6 +117,7 @@ class TimingOptions:
     object_acceleration_limit: float = 2.0
     grid_points: int = 200
     use_torque: bool = True
+    profile: str = "time_optimal"
 
     def __post_init__(self):
         for name in ("velocity_limit", "acceleration_limit", "torque_margin", "object_acceleration_limit"):
@@ -119,15 +138,18 @@ class TimingOptions:
         if not isinstance(self.use_torque, (bool, np.bool_)):
             raise InvalidInputError(f"TimingOptions.use_torque must be a bool, got {self.use_torque!r}")
         object.__setattr__(self, "use_torque", bool(self.use_torque))
+        if self.profile not in PROFILES:
+            raise InvalidInputError(f"TimingOptions.profile must be one of {PROFILES}, got {self.profile!r}")
 
 
 class Trajectory:
-    """A path in joint space timed by TOPPRA.
+    """A path in joint space timed by TOPPRA (or by the smooth profile).
 
     The path parameter moves with constant acceleration on each grid interval
     (TOPPRA's model): ``s(t)`` is C1 and piecewise quadratic, so ``q`` and
-    ``dq`` are continuous and ``ddq`` jumps at the grid times. Times outside
-    ``[0, duration]`` are clamped.
+    ``dq`` are continuous and ``ddq`` jumps at the grid times. With the smooth
+    profile ``s(t)`` is the minimum-jerk polynomial and ``ddq`` is continuous.
+    Times outside ``[0, duration]`` are clamped.
 
     Attributes:
         duration: total time [s].
@@ -139,8 +161,9 @@ class Trajectory:
     """
 
     def __init__(self, joint_spline: CubicSpline, position_spline: CubicSpline, knots: np.ndarray,
-                 quaternions: np.ndarray, grid: np.ndarray, sd: np.ndarray, waypoint_parameters: np.ndarray):
-        """Build from the path splines and TOPPRA's output.
+                 quaternions: np.ndarray, grid: np.ndarray, sd: np.ndarray, waypoint_parameters: np.ndarray,
+                 smooth_duration: float | None = None):
+        """Build from the path splines and TOPPRA's output, or with the smooth time scaling.
 
         Args:
             joint_spline: q(s), (9,) per ``s`` [rad]; position_spline: p(s), (3,) [m].
@@ -148,7 +171,13 @@ class Trajectory:
             quaternions: (k, 4) unit quaternions (x, y, z, w) at the knots.
             grid: (N + 1,) increasing ``s`` grid; sd: (N + 1,) path velocities [1/s] (>= 0).
             waypoint_parameters: (n,) ``s`` of every input waypoint.
+            smooth_duration: when given, ``s(t)`` is the minimum-jerk scaling of this duration [s]
+                (``grid`` and ``sd`` are then ignored and replaced by samples of it).
         """
+        self._smooth = None if smooth_duration is None else float(smooth_duration)
+        if self._smooth is not None:
+            t = np.linspace(0.0, self._smooth, 201)
+            grid, sd, _ = _min_jerk(t / self._smooth, self._smooth)
         self._q = joint_spline
         self._dq = joint_spline.derivative(1)
         self._ddq = joint_spline.derivative(2)
@@ -158,8 +187,12 @@ class Trajectory:
         self.grid = grid
         self.grid_velocities = sd
         ds = np.diff(grid)
-        self._u = (sd[1:] ** 2 - sd[:-1] ** 2) / (2.0 * ds)  # constant sdd per interval [1/s^2]
-        self.grid_times = np.concatenate(([0.0], np.cumsum(2.0 * ds / (sd[:-1] + sd[1:]))))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            self._u = (sd[1:] ** 2 - sd[:-1] ** 2) / (2.0 * ds)  # constant sdd per interval [1/s^2]
+        if self._smooth is None:
+            self.grid_times = np.concatenate(([0.0], np.cumsum(2.0 * ds / (sd[:-1] + sd[1:]))))
+        else:
+            self.grid_times = t
         self.duration = float(self.grid_times[-1])
         self.waypoint_parameters = waypoint_parameters
         self.waypoint_times = self.time_at(waypoint_parameters)
@@ -168,6 +201,8 @@ class Trajectory:
     def path_state(self, t):
         """Path parameter ``s``, ``sd`` [1/s], ``sdd`` [1/s^2] at times ``t`` (scalar or (m,)) [s]."""
         t = np.clip(np.asarray(t, dtype=float), 0.0, self.duration)
+        if self._smooth is not None:
+            return _min_jerk(t / self._smooth, self._smooth)
         i = np.clip(np.searchsorted(self.grid_times, t, side="right") - 1, 0, len(self._u) - 1)
         tau = t - self.grid_times[i]
         sd0, u = self.grid_velocities[i], self._u[i]
@@ -177,6 +212,12 @@ class Trajectory:
     def time_at(self, s):
         """Times [s] at which the path parameter reaches ``s`` (scalar or (m,), clamped to [0, 1])."""
         s = np.clip(np.asarray(s, dtype=float), self.grid[0], self.grid[-1])
+        if self._smooth is not None:  # invert the monotone polynomial: table, then Newton steps
+            u = np.interp(s, self.grid, self.grid_times / self._smooth)
+            for _ in range(4):
+                v, dv, _ = _min_jerk(u, 1.0)
+                u = np.clip(u - np.where(dv > 1e-9, (v - s) / np.maximum(dv, 1e-9), 0.0), 0.0, 1.0)
+            return u * self._smooth
         i = np.clip(np.searchsorted(self.grid, s, side="right") - 1, 0, len(self._u) - 1)
         d = s - self.grid[i]
         f = d / (self.grid[i + 1] - self.grid[i])
@@ -321,10 +362,16 @@ def time_parametrize(joints, positions, quaternions, robot, options: TimingOptio
 
     excess = _limit_excess(q_spline, knots, robot.lower, robot.upper)
     grid = _make_grid(knots, opts.grid_points)
-    sd, reason = _solve_toppra(q_spline, knots, Qk, p_spline, grid, robot, opts)
-    if sd is None:
-        return done(None, False, f"toppra_failed: {reason}")
-    traj = Trajectory(q_spline, p_spline, knots, Rk, grid, sd, s_all)
+    if opts.profile == "smooth":
+        T = _smooth_duration(q_spline, p_spline, robot, opts)
+        if not math.isfinite(T):
+            return done(None, False, "smooth_failed: static torque above the limit")
+        traj = Trajectory(q_spline, p_spline, knots, Rk, grid, grid, s_all, smooth_duration=T)
+    else:
+        sd, reason = _solve_toppra(q_spline, knots, Qk, p_spline, grid, robot, opts)
+        if sd is None:
+            return done(None, False, f"toppra_failed: {reason}")
+        traj = Trajectory(q_spline, p_spline, knots, Rk, grid, sd, s_all)
     if excess > JOINT_LIMIT_TOLERANCE:
         logger.info("the joint spline leaves the joint limits by %.3g rad", excess)
         return done(traj, False, "spline_outside_joint_limits")
@@ -392,6 +439,55 @@ def fixed_rate_duration(joints, positions, robot=None, options: TimingOptions | 
 
 
 # ---------------------------------------------------------------------- helpers
+def _min_jerk(u, T: float):
+    """Minimum-jerk scaling ``s(u) = 10 u^3 - 15 u^4 + 6 u^5`` at ``u = t / T``: s, sd [1/s], sdd [1/s^2]."""
+    u = np.asarray(u, dtype=float)
+    u2 = u * u
+    s = u2 * u * (10.0 - 15.0 * u + 6.0 * u2)
+    sd = 30.0 * u2 * (1.0 - u) ** 2 / T
+    sdd = 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u) / (T * T)
+    return s, sd, sdd
+
+
+def _torque_bound(G: np.ndarray, opts: TimingOptions) -> np.ndarray:
+    """Per-joint torque bound [N m]: 0.396 - margin, raised to the largest static torque in the gravity
+    torques ``G`` (m, 9) along the path + 5 mN m, never above 0.396."""
+    limit = float(TORQUE_LIMIT.min())
+    return np.minimum(np.maximum(limit - opts.torque_margin, np.abs(G).max(axis=0) + 0.005), limit)
+
+
+def _smooth_duration(q_spline, p_spline, robot, opts: TimingOptions) -> float:
+    """Smallest duration [s] of the minimum-jerk scaling that keeps the limits of ``opts``.
+
+    With ``u = t / T`` the velocities scale as 1/T and the accelerations as 1/T^2;
+    the inverse-dynamics torque is ``g(q) + d(q, u) / T^2`` with ``d`` the
+    torque of the T = 1 motion less gravity. Each limit gives a lower bound on
+    ``T`` at every sample; the largest is the duration (inf when gravity alone
+    breaks a torque bound).
+    """
+    u = np.linspace(0.0, 1.0, _SMOOTH_SAMPLES)
+    s, sd, sdd = _min_jerk(u, 1.0)
+    d1, d2 = q_spline.derivative(1)(s), q_spline.derivative(2)(s)
+    v = d1 * sd[:, None]
+    a = d2 * (sd * sd)[:, None] + d1 * sdd[:, None]
+    pa = p_spline.derivative(2)(s) * (sd * sd)[:, None] + p_spline.derivative(1)(s) * sdd[:, None]
+    bounds = [float(np.abs(v).max()) / opts.velocity_limit,
+              math.sqrt(float(np.abs(a).max()) / opts.acceleration_limit),
+              math.sqrt(float(np.abs(pa).max()) / opts.object_acceleration_limit)]
+    if opts.use_torque:
+        Q = q_spline(s)
+        g = np.array([robot.gravity_torques(q) for q in Q])
+        tau = _torque_bound(g, opts)
+        dyn = np.array([robot.inverse_dynamics(q, vi, ai) for q, vi, ai in zip(Q, v, a)]) - g
+        up, lo = tau - g, tau + g  # need dyn / T^2 <= up and -dyn / T^2 <= lo
+        if np.any(up < 0.0) or np.any(lo < 0.0):
+            return math.inf
+        with np.errstate(divide="ignore", invalid="ignore"):
+            need = np.where(dyn > 0.0, dyn / up, np.where(dyn < 0.0, -dyn / lo, 0.0))
+        bounds.append(math.sqrt(float(np.nanmax(need))))
+    return max(bounds + [1e-6])
+
+
 def _make_grid(knots: np.ndarray, grid_points: int) -> np.ndarray:
     """TOPPRA grid of about ``grid_points`` values of ``s``: every knot, each knot interval split evenly.
 
@@ -423,9 +519,7 @@ def _solve_toppra(q_spline, knots, Qk, p_spline, grid, robot, opts: TimingOption
         _object_constraint_class()(p_spline, opts.object_acceleration_limit),
     ]
     if opts.use_torque:
-        limit = float(TORQUE_LIMIT.min())
-        static = np.abs(np.array([robot.gravity_torques(q) for q in q_spline(grid)])).max(axis=0)
-        tau = np.minimum(np.maximum(limit - opts.torque_margin, static + 0.005), limit)
+        tau = _torque_bound(np.array([robot.gravity_torques(q) for q in q_spline(grid)]), opts)
         second_order.append(
             constraint.JointTorqueConstraint(
                 lambda q, v, a: robot.inverse_dynamics(q, v, a),
