@@ -1,15 +1,27 @@
-"""Raw RRT paths against optimised ones, timed by TOPPRA.
+"""Raw RRT paths against optimised ones, timed by TOPPRA or by the smooth profile.
 
 Runs the same seeded problems (levels 2-4, both objects; benchmarks/problems.py)
-through three variants and prints and saves
+through these variants and prints and saves
 (benchmarks/results/rrt_vs_optimised.json) per variant: success, planning time
 per stage (median, p95), path length in joint space [rad] and object space
 (pose distance), trajectory duration [s], peak and RMS joint jerk [rad/s^3] and
 the largest contact drift [m] of the 1 kHz samples.
 
-- ``rrt``: RRT + shortcut + TOPPRA (mode ``rrt_only``),
+- ``rrt``: RRT + shortcut + TOPPRA (mode ``rrt_only``), the baseline of the ratios,
 - ``rrt+opt``: RRT + shortcut + CasADi + TOPPRA (mode ``rrt_then_opt``),
-- ``opt_first``: the optimisation from a straight line first, RRT + CasADi when it fails.
+- ``opt_first``: the optimisation from a straight line first, RRT + CasADi when it fails,
+- the same three with the smooth (minimum-jerk) time scaling instead of TOPPRA.
+
+Beside the paired ratios against ``rrt`` it reports two lower bounds that hold
+for any rest-to-rest trajectory between a variant's own end points under the
+same limits: the duration floor ``max(2 sqrt(|dp_i| / a_object), 2 sqrt(|dq_j| /
+a_joint), |dq_j| / v)`` over object axes ``i`` and joints ``j`` (bang-bang), and
+the RMS-jerk floor ``sqrt(120) |dq| / (3 T^3)`` at duration ``T`` (the
+minimum of the integral of the squared jerk with zero end velocities and free
+end accelerations is ``120 |dq|^2 / T^5``; the 3 is the square root of the 9
+joints the RMS runs over), evaluated at 0.6 x the baseline's duration. The
+fixed-rate tracking of the raw waypoints (the RRC 2020 system's execution) is
+reported by its duration.
 
 Usage: python benchmarks/rrt_vs_optimised.py [N per level and object]   (default 20)
 """
@@ -26,8 +38,12 @@ from problems import problems
 from rrc_opt import Pose
 from rrc_opt.planning import PlanOptions, Planner
 from rrc_opt.traj.rrt import path_length
+from rrc_opt.traj.timing import TimingOptions, fixed_rate_duration
 
-VARIANTS = {"rrt": "rrt_only", "rrt+opt": "rrt_then_opt", "opt_first": "opt_first"}
+VARIANTS = {"rrt": ("rrt_only", "time_optimal"), "rrt+opt": ("rrt_then_opt", "time_optimal"),
+            "opt_first": ("opt_first", "time_optimal"), "rrt smooth": ("rrt_only", "smooth"),
+            "rrt+opt smooth": ("rrt_then_opt", "smooth"), "opt_first smooth": ("opt_first", "smooth")}
+JERK_FLOOR = np.sqrt(120.0) / 3.0
 STAGES = ("time_grasp", "time_rrt", "time_shortcut", "time_opt", "time_timing", "time_total")
 
 
@@ -42,7 +58,14 @@ def trajectory_figures(planner: Planner, plan) -> dict:
     for k in range(len(s["t"])):
         tgt = g.tip_targets(Pose(s["positions"][k], s["quaternions"][k]))
         drift = max(drift, float(np.max(np.linalg.norm(tips[k][g.active] - tgt[g.active], axis=1))))
+    o = TimingOptions()
+    dq, dp = np.abs(plan.joints[-1] - plan.joints[0]), np.abs(plan.positions[-1] - plan.positions[0])
+    floor = max(float(np.max(2 * np.sqrt(dp / o.object_acceleration_limit))),
+                float(np.max(2 * np.sqrt(dq / o.acceleration_limit))), float(np.max(dq / o.velocity_limit)))
     return {
+        "duration_floor": floor,
+        "displacement_joint": float(np.linalg.norm(dq)),
+        "fixed_rate_duration": float(fixed_rate_duration(plan.joints, plan.positions, planner.robot, o)),
         "duration": traj.duration,
         "jerk_peak": float(np.max(np.abs(jerk))),
         "jerk_rms": float(np.sqrt(np.mean(jerk**2))),
@@ -50,6 +73,17 @@ def trajectory_figures(planner: Planner, plan) -> dict:
         "length_joint": float(np.sum(np.linalg.norm(np.diff(plan.joints, axis=0), axis=1))),
         "length_object": path_length(plan.positions, plan.quaternions),
     }
+
+
+def check_jerk_floor() -> float:
+    """The sampled RMS-jerk metric of the free-end minimum-jerk motion against the closed-form floor
+    (their ratio, ~1 when the 1 kHz metric measures what the bound bounds)."""
+    T, D = 0.3, np.linspace(0.1, 0.9, 9)
+    t = np.arange(0.0, T + 1e-12, 1e-3)
+    u = t / T
+    acc = np.outer(5.0 - 30.0 * u**2 + 20.0 * u**3, D) / T**2  # second derivative of 2.5u^2 - 2.5u^4 + u^5
+    jerk = np.diff(acc, axis=0) / 1e-3
+    return float(np.sqrt(np.mean(jerk**2)) / (JERK_FLOOR * np.linalg.norm(D) / T**3))
 
 
 def main() -> None:
@@ -61,8 +95,8 @@ def main() -> None:
         planner.prepare()
         for level in (2, 3, 4):
             for k, (state, goal) in enumerate(problems(obj, level, n)):
-                for name, mode in VARIANTS.items():
-                    plan = planner.plan(state, goal, PlanOptions(seed=k, mode=mode))
+                for name, (mode, profile) in VARIANTS.items():
+                    plan = planner.plan(state, goal, PlanOptions(seed=k, mode=mode, timing=TimingOptions(profile=profile)))
                     rec = {"obj": obj, "level": level, "seed": k, "found": plan.found and plan.trajectory is not None,
                            "produced_by": plan.produced_by, **{st: plan.stats.get(st, 0.0) for st in STAGES}}
                     if rec["found"]:
@@ -90,23 +124,36 @@ def main() -> None:
     # Paired ratios on the problems every variant solved.
     paired = {}
     base = {(r["obj"], r["level"], r["seed"]): r for r in per["rrt"] if r["found"]}
-    for name in ("rrt+opt", "opt_first"):
-        rat_d, rat_j, extra = [], [], []
+    for name in VARIANTS:
+        rat_d, rat_j, extra, floor_d, floor_j, fixed = [], [], [], [], [], []
         for r in per[name]:
             b = base.get((r["obj"], r["level"], r["seed"]))
             if r["found"] and b is not None:
                 rat_d.append(r["duration"] / b["duration"])
                 rat_j.append(r["jerk_rms"] / b["jerk_rms"])
                 extra.append(r["time_total"] - b["time_total"])
+                floor_d.append(r["duration_floor"] / b["duration"])
+                floor_j.append(JERK_FLOOR * r["displacement_joint"] / (0.6 * b["duration"]) ** 3 / b["jerk_rms"])
+                fixed.append(r["duration"] / b["fixed_rate_duration"])
+        floor_d, floor_j = np.array(floor_d), np.array(floor_j)
         paired[name] = {"problems": len(rat_d), "duration_ratio_median": float(np.median(rat_d)),
                         "jerk_rms_ratio_median": float(np.median(rat_j)),
-                        "extra_planning_ms_median": 1e3 * float(np.median(extra))}
+                        "extra_planning_ms_median": 1e3 * float(np.median(extra)),
+                        "duration_floor_ratio_median": float(np.median(floor_d)),
+                        "jerk_floor_ratio_at_0.6_median": float(np.median(floor_j)),
+                        "share_targets_attainable": float(np.mean((floor_d <= 0.6) & (floor_j <= 0.2))),
+                        "duration_vs_raw_fixed_rate_median": float(np.median(fixed))}
     print_table(rows, ("variant", "success", "plan ms med/p95", "opt ms", "toppra ms", "joint len", "obj len",
                        "duration s", "jerk peak", "jerk rms", "drift mm"))
     for name, v in paired.items():
         print(f"{name} vs rrt on {v['problems']} shared problems: duration x{v['duration_ratio_median']:.2f}, "
-              f"RMS jerk x{v['jerk_rms_ratio_median']:.3f}, planning +{v['extra_planning_ms_median']:.0f} ms (medians)")
-    print(f"saved {save('rrt_vs_optimised', {'summary': summary, 'paired': paired, 'per_problem': per, 'n': n})}")
+              f"RMS jerk x{v['jerk_rms_ratio_median']:.3f}, planning +{v['extra_planning_ms_median']:.0f} ms; "
+              f"floors: duration x{v['duration_floor_ratio_median']:.2f}, RMS jerk at 0.6 x duration "
+              f"x{v['jerk_floor_ratio_at_0.6_median']:.2f}; both targets within the floors on "
+              f"{100 * v['share_targets_attainable']:.0f} % of problems; duration vs the raw path at a fixed rate "
+              f"x{v['duration_vs_raw_fixed_rate_median']:.2f} (medians)")
+    print(f"jerk metric / jerk floor on the free-end minimum-jerk motion: {check_jerk_floor():.4f}")
+    print(f"saved {save('rrt_vs_optimised', {'summary': summary, 'paired': paired, 'per_problem': per, 'n': n, 'jerk_floor_check': check_jerk_floor()})}")
 
 
 if __name__ == "__main__":
