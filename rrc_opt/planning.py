@@ -37,7 +37,7 @@ from .traj.optimize import OptOptions, TrajectoryOptimizer, resample
 from .traj.timing import TimingOptions, Trajectory, time_parametrize
 from .traj.rrt import PoseChecker, RRTOptions, path_length, plan_rrt, shortcut
 
-__all__ = ["Plan", "PlanOptions", "Planner", "plan", "goal_cost_function", "STATUSES", "MODES", "PRODUCERS"]
+__all__ = ["Plan", "PlanOptions", "Planner", "plan", "planner_for", "goal_cost_function", "STATUSES", "MODES", "PRODUCERS"]
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
@@ -285,6 +285,11 @@ class Planner:
             logger.info("plan: %r", plan)
             return plan
 
+        # A measured object may sink into the floor by a little (soft contacts): plan from it lifted out.
+        sink = -float(np.min((self.obj.corners @ start.rotation.T)[:, 2] + start.position[2]))
+        if 0.0 < sink <= START_SINK_TOLERANCE:
+            start = Pose(start.position + [0.0, 0.0, sink], start.orientation)
+            state = State(state.q, state.dq, start, state.obj)
         if not self.object_ok(start.position, start.rotation):
             return done(Plan("start_infeasible"))
         cost = goal_cost_function(goal)
@@ -501,14 +506,26 @@ def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 # max over directions of the RRC position cost per metre of position error: sqrt(1/0.39^2 + 1/0.1^2) / 2
 _POSITION_COST_GAIN = math.hypot(1 / (2 * ARENA_RADIUS), 1 / MAX_HEIGHT) / 2
 
+START_SINK_TOLERANCE = 0.002
+"""How far [m] the object's lowest corner may be below the floor at the start; the plan starts from the
+object lifted out of the floor by that much."""
+
 _PLANNER_CACHE: dict = {}
+
+
+def planner_for(obj) -> Planner:
+    """The process-wide :class:`Planner` of ``obj`` (an :class:`~rrc_opt.ObjectSpec` or its name), built on first use."""
+    from .model.objects import get_object
+
+    obj = get_object(obj)
+    planner = _PLANNER_CACHE.get(obj)
+    if planner is None:
+        planner = _PLANNER_CACHE[obj] = Planner(obj)
+    return planner
 
 
 def plan(state: State, goal: Goal, *, options: PlanOptions | None = None) -> Plan:
     """Plan a grasp and a path of object poses from ``state`` to ``goal`` (models cached per object)."""
     if not isinstance(goal, Goal):
         raise InvalidInputError(f"goal must be a Goal, got {type(goal).__name__}")
-    planner = _PLANNER_CACHE.get(goal.obj)
-    if planner is None:
-        planner = _PLANNER_CACHE[goal.obj] = Planner(goal.obj)
-    return planner.plan(state, goal, options)
+    return planner_for(goal.obj).plan(state, goal, options)

@@ -80,7 +80,7 @@ def test_sampled_grasps_pass_independent_checks(robot, sampler):
     faces_up = set()
     for pose in poses_for(obj, rng, 200):
         total += 1
-        grasps = list(itertools.islice(sampler.sample(pose, robot.default_q, rng, budget=0.5), 3))
+        grasps = list(itertools.islice(sampler.sample(pose, robot.default_q, rng, budget=30.0), 3))  # batch-limited
         if not grasps:
             continue
         found += 1
@@ -91,7 +91,11 @@ def test_sampled_grasps_pass_independent_checks(robot, sampler):
                 assert force_closure_lp(g.points, g.normals, obj.friction)
             else:
                 partial += 1
+                a, b = g.points[g.active]
                 assert squeeze_lp(g.points[g.active], g.normals[g.active], obj.friction)  # the two tips pinch
+                # ... along a line through (near) the centre: the closest point of the line to the centre.
+                t = np.clip(-(a @ (b - a)) / ((b - a) @ (b - a)), 0.0, 1.0)
+                assert np.linalg.norm(a + t * (b - a)) <= sampler.pinch_offset + 1e-12
     print(f"{obj.name}: grasps found for {found}/{total} poses, {partial} partial grasps among those checked")
     assert found / total >= 0.9
     assert partial > 0  # the two-finger grasps are exercised (and re-verified) too

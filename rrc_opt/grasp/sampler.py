@@ -26,11 +26,12 @@ from dataclasses import dataclass
 from typing import Iterator
 
 import numpy as np
+import pinocchio as pin
 
 from ..errors import InvalidInputError
 from ..model.collision import CollisionModel
 from ..model.objects import get_object
-from ..model.trifinger import TriFinger
+from ..model.trifinger import FINGER_NAMES, TriFinger
 from ..task import ARENA_RADIUS, Pose, as_rng
 from .forces import is_force_closure
 from .grasp import Grasp
@@ -53,6 +54,8 @@ class GraspOptions:
             picks 0.3 x the smallest face half-width, at most 8 mm.
         use_heuristics: yield the predefined contact sets first.
         allow_partial: also yield two-finger grasps whose contacts pinch the object (:func:`pinch_holds`).
+        pinch_offset: largest distance [m] of a two-finger grasp's contact line from the object's
+            centre; None picks 0.15 x the smallest half-size (cube 4.9 mm, cuboid 1.5 mm).
         partial_penalty: score added per inactive finger [rad].
         floor_tolerance: how far [m] a fingertip sphere may reach below the floor plane
             (the tips may touch the floor, as when grasping a flat cuboid).
@@ -65,6 +68,7 @@ class GraspOptions:
     edge_margin: float | None = None
     use_heuristics: bool = True
     allow_partial: bool = True
+    pinch_offset: float | None = None
     partial_penalty: float = 3.0
     floor_tolerance: float = 0.002
     require_force_closure: bool = True
@@ -74,8 +78,10 @@ class GraspOptions:
     def __post_init__(self):
         if int(self.n_random) != self.n_random or self.n_random < 0:
             raise InvalidInputError(f"n_random must be an integer >= 0, got {self.n_random!r}")
-        if self.edge_margin is not None and not (math.isfinite(self.edge_margin) and self.edge_margin >= 0):
-            raise InvalidInputError(f"edge_margin must be None or finite and >= 0 m, got {self.edge_margin!r}")
+        for name in ("edge_margin", "pinch_offset"):
+            v = getattr(self, name)
+            if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise InvalidInputError(f"{name} must be None or finite and >= 0 m, got {v!r}")
         for name in ("partial_penalty", "floor_tolerance"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
@@ -165,15 +171,19 @@ def axis_contacts(obj, axis, margin: float, friction: float | None = None) -> li
     return sets
 
 
-def pinch_holds(p_a, n_a, p_b, n_b, friction: float) -> bool:
-    """Whether two point contacts (points (3,), inward normals (3,)) can pinch: the line between them
-    lies inside both friction cones (half-angle atan(``friction``))."""
+def pinch_holds(p_a, n_a, p_b, n_b, friction: float, max_offset: float = math.inf) -> bool:
+    """Whether two point contacts (points (3,), inward normals (3,), object frame) can pinch the object:
+    the line between them lies inside both friction cones (half-angle atan(``friction``)) and passes
+    within ``max_offset`` [m] of the object's centre (two point contacts cannot resist a torque about
+    their line, so gravity turns the object about a line that misses its centre of mass)."""
     d = np.subtract(p_b, p_a)
     L = float(np.linalg.norm(d))
     if L < 1e-12:
         return False
     c = 1.0 / math.sqrt(1.0 + friction * friction)  # cos of the cone's half-angle
-    return bool(d @ n_a >= c * L and -(d @ n_b) >= c * L)
+    if not (d @ n_a >= c * L and -(d @ n_b) >= c * L):
+        return False
+    return float(np.linalg.norm(np.cross(np.asarray(p_a, float), d))) / L <= max_offset
 
 
 class GraspSampler:
@@ -198,7 +208,14 @@ class GraspSampler:
         self.tip_radius = self.collision.tip_radius
         m = self.options.edge_margin
         self.edge_margin = min(0.008, 0.3 * float(np.sort(self.obj.half_size)[0])) if m is None else float(m)
+        m = self.options.pinch_offset
+        self.pinch_offset = 0.15 * float(np.min(self.obj.half_size)) if m is None else float(m)
         self._heuristics = heuristic_contacts(self.obj)
+        # Where each finger comes from: its lower joint at the default configuration (world) [m].
+        d = robot.model.createData()
+        pin.forwardKinematics(robot.model, d, robot.default_q)
+        self._finger_from = np.array([d.oMi[robot.model.getJointId(f"finger_middle_to_lower_joint_{n}")].translation
+                                      for n in FINGER_NAMES])
         self._allowed = {}
 
     # --------------------------------------------------------------- checks
@@ -292,12 +309,37 @@ class GraspSampler:
         for b in range(self.options.max_batches + 1):
             if b < len(batches):
                 source, sets = batches[b]
+            elif b % 2 == 0:
+                poses = (object_pose,) if goal_pose is None else (object_pose, goal_pose)
+                source, sets = "facing", self._facing_sets(rng, poses)
             else:
                 source, sets = "random", self._random_sets(rng)
             for grasp in self._batch(sets, source, object_pose, q0, deadline, goal_pose):
                 yield grasp
             if time.perf_counter() > deadline or b >= self.options.max_batches:
                 return
+
+    def _facing_sets(self, rng, poses) -> list:
+        """``n_random`` random contact sets, finger ``k``'s contact on a face that faces the finger at
+        every pose in ``poses`` (faces drawn with probability growing with the smallest cosine between
+        the face's outward normal and the direction from the object to the finger); in every other set
+        the second contact is the first one's antipode (a pinch through the centre)."""
+        score = np.full((3, 6), np.inf)
+        for pose in poses:
+            normals = self.obj.face_normals @ pose.rotation.T  # (6, 3) world
+            to_finger = self._finger_from - pose.position
+            to_finger /= np.linalg.norm(to_finger, axis=1, keepdims=True)
+            score = np.minimum(score, to_finger @ normals.T)
+        weight = np.maximum(score, 0.0) ** 2 + 1e-3
+        weight /= weight.sum(axis=1, keepdims=True)
+        out = []
+        for i in range(self.options.n_random):
+            faces = [rng.choice(6, p=weight[k]) for k in range(3)]
+            pts, outward, _ = self.obj.sample_on_faces(faces, rng, self.edge_margin)
+            if i % 2:  # every other set: the first two contacts antipodal through the centre (a centred pinch)
+                pts[1], outward[1] = -pts[0], -outward[0]
+            out.append((pts, -outward))
+        return out
 
     def _random_sets(self, rng) -> list:
         out = []
@@ -346,7 +388,8 @@ class GraspSampler:
                             continue
                         a, b = sorted(perm[k] for k in keep)
                         if (s, a, b) not in pinch:
-                            pinch[s, a, b] = pinch_holds(pts[a], inward[a], pts[b], inward[b], self.obj.friction)
+                            pinch[s, a, b] = pinch_holds(pts[a], inward[a], pts[b], inward[b], self.obj.friction,
+                                                         self.pinch_offset)
                         if not pinch[s, a, b]:
                             continue
                         q = q0.copy()

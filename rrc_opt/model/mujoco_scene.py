@@ -22,6 +22,7 @@ builder adds to the URDF import:
   tier, the one the object meets on the floor. The real wall widens above
   0.04 m (see :class:`~rrc_opt.model.collision.WallProfile`); above the ring
   nothing stops a fingertip;
+- contact solver options: elliptic friction cones, ``impratio`` = :data:`IMPRATIO`;
 - a site at each fingertip (``tip_0/_120/_240``). MuJoCo fuses the fixed tip
   link into the lower link, so the site sits on ``finger_lower_link_<n>`` at
   the tip frame's placement read from the Pinocchio model.
@@ -52,6 +53,7 @@ __all__ = [
     "quat_wxyz_to_xyzw",
     "JOINT_NAMES",
     "DEFAULT_JOINT_DAMPING",
+    "IMPRATIO",
     "WALL_RADIUS",
     "WALL_HEIGHT",
     "WALL_SEGMENTS",
@@ -66,6 +68,8 @@ JOINT_NAMES = tuple(
 """The 9 finger joints in the project's order (finger 0, 120, 240; upper, middle, lower)."""
 DEFAULT_JOINT_DAMPING = 0.005
 """Viscous joint damping [N m s / rad] (a small value for numerical calm, not identified on the robot)."""
+IMPRATIO = 10.0
+"""MuJoCo's ratio of frictional to normal constraint impedance (with elliptic cones)."""
 WALL_RADIUS = 0.195
 """Inner radius [m] (polygon apothem) of the collision ring that stands for the arena wall."""
 WALL_HEIGHT = 0.04
@@ -146,6 +150,10 @@ def build_scene(
             raise ModelError(f"mesh {mesh.name!r} ({mesh.file!r}) is not among the URDF's mesh files")
         mesh.file = str(files[name])
     spec.option.timestep = timestep
+    # Grasping: elliptic friction cones with impratio 10 hold a pinched object without the slow creep of
+    # MuJoCo's default soft pyramidal cones (impratio 1), under which a 3-finger grasp sagged by centimetres.
+    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    spec.option.impratio = IMPRATIO
 
     for name in JOINT_NAMES:
         joint = spec.joint(name)

@@ -121,6 +121,22 @@ class ObjectSpec:
             )
         area = np.where(np.all(extents > 0, axis=1), extents[:, 0] * extents[:, 1], 0.0)
         faces = rng.choice(6, size=n, p=area / area.sum())
+        return self.sample_on_faces(faces, rng, margin)
+
+    def sample_on_faces(self, faces, rng: np.random.Generator, margin: float = 0.0):
+        """One uniform point on each of the given faces (indices (n,) in the order +x, -x, +y, -y, +z, -z),
+        at least ``margin`` [m] from the edges (points on a face with no room are at its centre).
+
+        Returns:
+            (points (n, 3), outward normals (n, 3), face indices (n,)).
+        """
+        faces = np.asarray(faces, dtype=int)
+        if faces.ndim != 1 or np.any((faces < 0) | (faces > 5)):
+            raise InvalidInputError(f"faces must be indices 0-5, got {faces!r}")
+        n = len(faces)
+        axes = np.argmax(np.abs(_FACE_NORMALS), axis=1)
+        tangents = [[a for a in range(3) if a != ax] for ax in axes]
+        extents = np.maximum(np.array([[self.size[t] - 2 * margin for t in tang] for tang in tangents]), 0.0)
         uv = rng.uniform(-0.5, 0.5, size=(n, 2)) * extents[faces]
         points = _FACE_NORMALS[faces] * self.half_size
         for k in range(2):

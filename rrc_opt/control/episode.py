@@ -1,0 +1,348 @@
+"""The episode loop: plan, approach, grasp, track, hold, and re-plan after a drop, in MuJoCo at 1 kHz.
+
+:func:`plan_and_execute` runs one RRC episode (by default 2 minutes of
+simulated time) on a :class:`~rrc_opt.model.mujoco_scene.MujocoScene`:
+
+1. **plan** a grasp and a timed trajectory from the current state
+   (:meth:`~rrc_opt.planning.Planner.plan`). With ``count_planning_time`` the
+   robot holds still in the simulation for as long as planning took, as the
+   real robot would;
+2. **approach**: the active fingertips move above their pre-grasp points
+   (``approach_clearance`` outside the contacts along their normals, lifted by
+   ``approach_lift``), down to them and in to the contacts (minimum-jerk joint
+   moves of ``approach_time`` each; inactive fingers stay where they are);
+3. **grasp**: the fingertip forces ramp up over ``grasp_ramp``;
+4. **track** the trajectory at 1 kHz with :class:`~.controller.GraspController`;
+   the object is **dropped** when it is farther than ``drop_distance`` from
+   where the trajectory has it;
+5. **hold** the object at the goal until the episode ends, moving the
+   fingertips by ``tip_gain`` x the remaining position error every
+   ``tip_period`` (tip adjustment), with the same drop test against the held
+   pose;
+6. after a drop: **release** (forces off, fingers back to the start
+   configuration), wait until the object rests (at most ``settle_time``), and
+   plan again from there, at most ``max_plans`` plans per episode.
+
+The reward is the RRC one: minus the sum over all control steps of the
+per-step cost (:func:`~rrc_opt.evaluate_state`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import InvalidInputError
+from ..grasp.grasp import Grasp
+from ..model.mujoco_scene import MujocoScene, build_scene
+from ..model.trifinger import TriFinger
+from ..planning import Plan, PlanOptions, Planner, goal_cost_function, planner_for
+from ..task import Goal, Pose, State
+from .controller import ControlOptions, GraspController
+
+__all__ = ["EpisodeOptions", "EpisodeResult", "plan_and_execute"]
+
+logger = logging.getLogger(__name__)
+logger.addHandler(logging.NullHandler())
+
+
+@dataclass(frozen=True)
+class EpisodeOptions:
+    """Options of :func:`plan_and_execute` (validated when built). Times in seconds of simulated time.
+
+    Attributes:
+        duration: episode length [s] (RRC: 120 s = 120 000 control steps).
+        plan: :class:`~rrc_opt.planning.PlanOptions` of every plan (its seed is offset per re-plan).
+        control: :class:`~.controller.ControlOptions`.
+        approach_time: duration of each approach move [s].
+        approach_clearance: distance [m] of the pre-grasp fingertips from the contacts, along the normals.
+        approach_lift: height [m] above the pre-grasp points the fingertips come from.
+        grasp_ramp: time [s] over which the fingertip forces ramp up (and down when releasing).
+        drop_distance: object position error [m] beyond which the object counts as dropped.
+        settle_time: longest wait [s] for the object to come to rest after a drop.
+        max_plans: plans per episode at most.
+        tip_period: period [s] of the tip adjustment while holding (0 switches it off).
+        tip_gain: share of the remaining position error corrected per adjustment.
+        count_planning_time: hold the robot still for as long as each plan took (wall time).
+    """
+
+    duration: float = 120.0
+    plan: PlanOptions = field(default_factory=PlanOptions)
+    control: ControlOptions = field(default_factory=ControlOptions)
+    approach_time: float = 0.4
+    approach_clearance: float = 0.03
+    approach_lift: float = 0.05
+    grasp_ramp: float = 0.2
+    drop_distance: float = 0.03
+    settle_time: float = 1.0
+    max_plans: int = 5
+    tip_period: float = 0.15
+    tip_gain: float = 0.5
+    count_planning_time: bool = True
+
+    def __post_init__(self):
+        if not isinstance(self.plan, PlanOptions):
+            raise InvalidInputError(f"plan must be PlanOptions, got {type(self.plan).__name__}")
+        if not isinstance(self.control, ControlOptions):
+            raise InvalidInputError(f"control must be ControlOptions, got {type(self.control).__name__}")
+        for name in ("duration", "approach_time", "grasp_ramp", "drop_distance", "settle_time"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise InvalidInputError(f"EpisodeOptions.{name} must be finite and > 0, got {v!r}")
+        for name in ("approach_clearance", "approach_lift", "tip_period"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                raise InvalidInputError(f"EpisodeOptions.{name} must be finite and >= 0, got {v!r}")
+        if not 0.0 <= self.tip_gain <= 1.0:
+            raise InvalidInputError(f"EpisodeOptions.tip_gain must lie in [0, 1], got {self.tip_gain!r}")
+        if isinstance(self.max_plans, bool) or int(self.max_plans) != self.max_plans or self.max_plans < 1:
+            raise InvalidInputError(f"EpisodeOptions.max_plans must be an integer >= 1, got {self.max_plans!r}")
+
+
+@dataclass
+class EpisodeResult:
+    """Outcome of :func:`plan_and_execute`.
+
+    Attributes:
+        reward: minus the sum of the per-step RRC cost over the episode.
+        steps: control steps run (1 ms each).
+        final_pose: the object's pose at the end; final_cost: its per-step cost.
+        plans: every :class:`~rrc_opt.planning.Plan` made, in order.
+        drops: how many times the object was dropped.
+        events: ``(simulated time [s], what happened)`` in order.
+        wall_time: wall time [s] per part: ``planning``, ``simulation`` (control and physics), ``total``.
+        cost_trace: (m, 2) simulated time [s] and per-step cost, every 10 ms.
+    """
+
+    reward: float
+    steps: int
+    final_pose: Pose
+    final_cost: float
+    plans: list = field(default_factory=list)
+    drops: int = 0
+    events: list = field(default_factory=list)
+    wall_time: dict = field(default_factory=dict)
+    cost_trace: np.ndarray = field(default_factory=lambda: np.empty((0, 2)))
+
+    @property
+    def mean_cost(self) -> float:
+        return -self.reward / max(self.steps, 1)
+
+    def __repr__(self):
+        return (f"EpisodeResult(reward={self.reward:.1f}, steps={self.steps}, final_cost={self.final_cost:.4f}, "
+                f"plans={len(self.plans)}, drops={self.drops})")
+
+
+class _EpisodeOver(Exception):
+    """Raised inside the loop when the episode's steps are used up."""
+
+
+class _Runner:
+    def __init__(self, sim: MujocoScene, goal: Goal, options: EpisodeOptions, planner: Planner):
+        self.sim, self.goal, self.o = sim, goal, options
+        self.planner = planner
+        self.robot: TriFinger = planner.robot
+        self.ctrl = GraspController(self.robot, sim.obj.mass, sim.obj.friction, options.control)
+        self.cost = goal_cost_function(goal)
+        self.n_steps = int(round(options.duration / sim.model.opt.timestep))
+        self.dt = float(sim.model.opt.timestep)
+        self.steps = 0
+        self.total_cost = 0.0
+        self.trace: list = []
+        self.events: list = []
+        self.plans: list = []
+        self.drops = 0
+        self.t_plan = 0.0
+
+    # -------------------------------------------------------------- stepping
+    def log(self, text: str) -> None:
+        self.events.append((self.steps * self.dt, text))
+        logger.info("t=%.3f s: %s", self.steps * self.dt, text)
+
+    def step(self, q_ref, dq_ref=None, ddq_ref=None, grasp=None, acc=None, force_scale=1.0) -> Pose:
+        if self.steps >= self.n_steps:
+            raise _EpisodeOver
+        sim = self.sim
+        pose = sim.object_pose()
+        tau = self.ctrl.torques(sim.joint_positions(), sim.joint_velocities(), q_ref, dq_ref, ddq_ref, grasp, pose,
+                                acc, force_scale)
+        sim.set_torques(tau)
+        sim.step()
+        self.steps += 1
+        pose = sim.object_pose()
+        c = self.cost(pose.position, pose.orientation)
+        self.total_cost += c
+        if self.steps % 10 == 0:
+            self.trace.append((self.steps * self.dt, c))
+        return pose
+
+    def hold(self, q_ref, duration: float, grasp=None) -> None:
+        for _ in range(max(1, int(round(duration / self.dt)))):
+            self.step(q_ref, grasp=grasp)
+
+    def move(self, q0, q1, duration: float, grasp=None, force_scale=0.0) -> None:
+        """Minimum-jerk joint move from q0 to q1."""
+        n = max(1, int(round(duration / self.dt)))
+        d = q1 - q0
+        for i in range(1, n + 1):
+            u = i / n
+            s = u**3 * (10 - 15 * u + 6 * u * u)
+            sd = 30 * u * u * (1 - u) ** 2 / duration
+            sdd = 60 * u * (1 - u) * (1 - 2 * u) / duration**2
+            self.step(q0 + s * d, sd * d, sdd * d, grasp, None, force_scale)
+
+    # -------------------------------------------------------------- phases
+    def state(self) -> State:
+        sim = self.sim
+        return State(sim.joint_positions().copy(), sim.joint_velocities().copy(), sim.object_pose(), sim.obj)
+
+    def plan(self) -> Plan:
+        k = len(self.plans)
+        opts = dataclasses.replace(self.o.plan, seed=self.o.plan.seed + 1000 * k)
+        t = time.perf_counter()
+        plan = self.planner.plan(self.state(), self.goal, opts)
+        dt = time.perf_counter() - t
+        self.t_plan += dt
+        self.plans.append(plan)
+        self.log(f"plan {k + 1}: {plan.status} by {plan.produced_by or '-'}, cost {plan.cost:.4f}, "
+                 f"{1e3 * plan.stats.get('time_total', dt):.0f} ms")
+        if self.o.count_planning_time:
+            self.hold(self.sim.joint_positions().copy(), dt)
+        return plan
+
+    def approach(self, grasp: Grasp, pose: Pose) -> None:
+        q = self.sim.joint_positions().copy()
+        act = grasp.active
+        pre = (grasp.points - grasp.normals * (grasp.tip_radius + self.o.approach_clearance)) @ pose.rotation.T + pose.position
+        legs = []
+        seed = q
+        for targets in (pre + [0.0, 0.0, self.o.approach_lift], pre):
+            r = self.robot.ik(targets, seed=seed, active=act)
+            if r.success:
+                legs.append(r.q)
+                seed = r.q
+        legs.append(grasp.q)
+        for q1 in legs:
+            q1 = np.where(np.repeat(act, 3), q1, q)
+            self.move(q, q1, self.o.approach_time)
+            q = q1
+        self.hold(q, self.o.grasp_ramp)  # let the tips settle on the contacts
+        n = max(1, int(round(self.o.grasp_ramp / self.dt)))
+        for i in range(1, n + 1):
+            self.step(q, grasp=grasp, force_scale=i / n)
+
+    def track(self, plan: Plan) -> bool:
+        """Follow the trajectory; False when the object was dropped."""
+        S = plan.trajectory.sample(1.0 / self.dt)
+        P = S["positions"]
+        acc = np.zeros_like(P)
+        if len(P) >= 3:
+            acc[1:-1] = (P[2:] - 2 * P[1:-1] + P[:-2]) / self.dt**2
+        g = plan.grasp
+        for i in range(len(S["t"])):
+            pose = self.step(S["q"][i], S["dq"][i], S["ddq"][i], g, acc[i])
+            if np.linalg.norm(pose.position - P[i]) > self.o.drop_distance:
+                return False
+        return True
+
+    def hold_at_goal(self, plan: Plan) -> bool:
+        """Hold until the episode ends, adjusting the tips; False when the object was dropped."""
+        g = plan.grasp
+        q_ref = plan.trajectory.q(plan.trajectory.duration).copy()
+        p_ref = plan.trajectory.object_pose(plan.trajectory.duration)[0].copy()
+        period = max(1, int(round(self.o.tip_period / self.dt))) if self.o.tip_period > 0 else 0
+        i = 0
+        while True:
+            pose = self.step(q_ref, grasp=g)
+            i += 1
+            if np.linalg.norm(pose.position - p_ref) > self.o.drop_distance:
+                return False
+            if period and i % period == 0 and self.o.tip_gain > 0:
+                shift = self.o.tip_gain * (self.goal.pose.position - pose.position)
+                tips = self.robot.fingertip_positions(q_ref) + shift
+                r = self.robot.ik(tips, seed=q_ref, active=g.active)
+                if r.success and np.max(np.abs(r.q - q_ref)) < 0.2:
+                    q_ref = r.q
+                    p_ref = p_ref + shift
+
+    def release(self, q_back) -> None:
+        q = self.sim.joint_positions().copy()
+        self.move(q, q_back, 2 * self.o.approach_time)
+        t_end = self.steps * self.dt + self.o.settle_time
+        while self.steps * self.dt < t_end:
+            self.step(q_back)
+            if np.linalg.norm(self.sim.object_velocity()) < 0.01:
+                break
+
+    def run(self) -> None:
+        q_home = self.sim.joint_positions().copy()
+        while len(self.plans) < self.o.max_plans:
+            plan = self.plan()
+            if not plan.found or plan.trajectory is None:
+                self.log("no executable plan; waiting")
+                self.hold(self.sim.joint_positions().copy(), 0.5)
+                continue
+            self.approach(plan.grasp, plan.poses[0])
+            self.log("grasped")
+            if self.track(plan):
+                self.log("trajectory done; holding")
+                if self.hold_at_goal(plan):
+                    return
+            self.drops += 1
+            self.log("object dropped; releasing")
+            self.release(q_home)
+        self.log(f"{self.o.max_plans} plans used; holding still")
+        self.hold(self.sim.joint_positions().copy(), self.o.duration)
+
+
+def plan_and_execute(state: State, goal: Goal, *, options: EpisodeOptions | None = None,
+                     sim: MujocoScene | None = None) -> EpisodeResult:
+    """Run one episode from ``state`` towards ``goal`` on the MuJoCo simulation (see the module docstring).
+
+    Args:
+        state: the start: joints (9,) [rad], joint velocities, the object's pose (resting).
+        goal: the :class:`~rrc_opt.Goal` (pose, level, object).
+        options: :class:`EpisodeOptions` (default: a 2-minute episode).
+        sim: a :class:`~rrc_opt.model.mujoco_scene.MujocoScene` of the goal's object; built when None.
+            It is reset to ``state``.
+
+    Returns:
+        An :class:`EpisodeResult` with the reward, the final pose, the plans and the log of events.
+    """
+    options = options or EpisodeOptions()
+    if not isinstance(options, EpisodeOptions):
+        raise InvalidInputError(f"options must be EpisodeOptions, got {type(options).__name__}")
+    if not isinstance(state, State) or not isinstance(goal, Goal):
+        raise InvalidInputError("plan_and_execute needs a State and a Goal")
+    if state.obj != goal.obj:
+        raise InvalidInputError(f"state is for the {state.obj.name}, goal for the {goal.obj.name}")
+    t0 = time.perf_counter()
+    if sim is None:
+        sim = build_scene(goal.obj)
+    elif not isinstance(sim, MujocoScene) or sim.obj != goal.obj:
+        raise InvalidInputError(f"sim must be a MujocoScene of the {goal.obj.name}")
+    sim.reset(state.q, state.dq, state.object_pose)
+    runner = _Runner(sim, goal, options, planner_for(goal.obj))
+    try:
+        runner.run()
+    except _EpisodeOver:
+        pass
+    runner.log("episode over")
+    pose = sim.object_pose()
+    total = time.perf_counter() - t0
+    return EpisodeResult(
+        reward=-runner.total_cost,
+        steps=runner.steps,
+        final_pose=pose,
+        final_cost=float(runner.cost(pose.position, pose.orientation)),
+        plans=runner.plans,
+        drops=runner.drops,
+        events=runner.events,
+        wall_time={"planning": runner.t_plan, "simulation": total - runner.t_plan, "total": total},
+        cost_trace=np.array(runner.trace).reshape(-1, 2),
+    )
