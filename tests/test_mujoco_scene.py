@@ -106,6 +106,31 @@ def test_object_rests_and_fingers_hold(scene, robot):
     assert scene.time == pytest.approx(0.5)
 
 
+@pytest.mark.parametrize("obj", [CUBE, CUBOID])
+def test_object_inertia_at_its_centre_and_resting_on_every_face(obj, robot):
+    """The object's centre of mass and inertia frame are the box's: it rests on any of its faces, at any yaw."""
+    from scipy.spatial.transform import Rotation
+
+    sc = build_scene(obj)
+    b = sc.model.body("object").id
+    np.testing.assert_allclose(sc.model.body_ipos[b], 0.0, atol=1e-15)
+    np.testing.assert_allclose(sc.model.body_inertia[b], np.diag(obj.inertia), rtol=1e-12)
+    assert sc.model.body_mass[b] == pytest.approx(obj.mass)
+    rng = np.random.default_rng(4)
+    for down in Rotation.from_euler("xyz", [[0, 0, 0], [180, 0, 0], [90, 0, 0], [-90, 0, 0], [0, 90, 0], [0, -90, 0]],
+                                    degrees=True):
+        R = Rotation.from_euler("z", rng.uniform(0, 360), degrees=True) * down
+        h = float(np.abs(R.apply(np.diag(obj.half_size))[:, 2]).max())
+        start = Pose([0.03, -0.02, h], R.as_quat())
+        sc.reset(robot.default_q, object_pose=start)
+        for _ in range(5):
+            sc.set_torques(sc.gravity_torques())
+            sc.step(100)
+        pose = sc.object_pose()
+        assert np.linalg.norm(pose.position - start.position) < 1e-3
+        assert abs(abs(pose.orientation @ start.orientation) - 1.0) < 1e-5
+
+
 def test_pd_tracks_joint_target(scene, robot):
     # Target with the fingertips above the cube (z = 0.093 m): no contact on the way.
     q_des = np.tile([0.2, 1.1, -1.9], 3)

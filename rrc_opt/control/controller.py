@@ -11,8 +11,8 @@ force the fingertip applies to the object: the minimum-norm contact forces
 (:class:`~rrc_opt.grasp.WrenchDistributor`, friction pyramids, a minimum normal
 force that squeezes the object) that give the object the wrench
 ``m (a_ref - g)`` with no torque, computed in the object frame (the planner's
-pyramids) from the object's measured orientation. Torques are clipped to the
-motors' ±0.396 N m.
+pyramids) from the object's measured orientation, scaled down when one of
+them exceeds ``max_tip_force``. Torques are clipped to the motors' ±0.396 N m.
 """
 
 from __future__ import annotations
@@ -48,15 +48,19 @@ class ControlOptions:
         kd: joint damping [N m s / rad].
         min_normal_force: least normal force of every active fingertip while holding [N].
         friction: friction coefficient assumed by the force distribution (the object's when None).
+        max_tip_force: largest fingertip force [N]; larger distributions are scaled down to it (a
+            grasp near the edge of force closure needs large internal forces that the motors, at
+            ±0.396 N m, cannot give while also holding their positions).
     """
 
     kp: float = 10.0
     kd: float = 0.1
     min_normal_force: float = 1.0
     friction: float | None = None
+    max_tip_force: float = 3.0
 
     def __post_init__(self):
-        for name in ("kp", "kd", "min_normal_force"):
+        for name in ("kp", "kd", "min_normal_force", "max_tip_force"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise InvalidInputError(f"ControlOptions.{name} must be finite and >= 0, got {v!r}")
@@ -99,7 +103,11 @@ class GraspController:
             self.force_failures += 1
             self.last_forces = np.zeros((3, 3))
         else:
-            self.last_forces = res.forces @ R.T
+            f = res.forces @ R.T
+            peak = float(np.max(np.linalg.norm(f, axis=1)))
+            if peak > self.options.max_tip_force:  # keep the directions, cap the magnitude
+                f *= self.options.max_tip_force / peak
+            self.last_forces = f
         return self.last_forces
 
     def torques(self, q, dq, q_ref, dq_ref=None, ddq_ref=None, grasp: Grasp | None = None,

@@ -19,9 +19,15 @@ simulated time) on a :class:`~rrc_opt.model.mujoco_scene.MujocoScene`:
    fingertips by ``tip_gain`` x the remaining position error every
    ``tip_period`` (tip adjustment), with the same drop test against the held
    pose;
-6. after a drop: **release** (forces off, fingers back to the start
-   configuration), wait until the object rests (at most ``settle_time``), and
-   plan again from there, at most ``max_plans`` plans per episode.
+6. after a drop: **release** (forces off, the tips back along their normals
+   and up, the fingers to the start configuration), wait until the object rests
+   (at most ``settle_time``), and plan again from there, at most ``max_plans``
+   plans per episode.
+
+Move-to-centre (the RRC 2020 system's first primitive): while the object lies
+farther than ``centre_radius`` from the arena's centre, and the goal is above
+level 1, the plan goes to the centre of the floor (a level-1 goal) and the
+object is released there; grasps are easier to find at the centre.
 
 The reward is the RRC one: minus the sum over all control steps of the
 per-step cost (:func:`~rrc_opt.evaluate_state`).
@@ -69,6 +75,8 @@ class EpisodeOptions:
         tip_period: period [s] of the tip adjustment while holding (0 switches it off).
         tip_gain: share of the remaining position error corrected per adjustment.
         count_planning_time: hold the robot still for as long as each plan took (wall time).
+        centre_radius: an object whose centre is farther than this [m] from the arena's centre is
+            first moved to the centre of the floor and released (move-to-centre; None: never).
     """
 
     duration: float = 120.0
@@ -84,6 +92,7 @@ class EpisodeOptions:
     tip_period: float = 0.15
     tip_gain: float = 0.5
     count_planning_time: bool = True
+    centre_radius: float | None = 0.06
 
     def __post_init__(self):
         if not isinstance(self.plan, PlanOptions):
@@ -98,6 +107,9 @@ class EpisodeOptions:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise InvalidInputError(f"EpisodeOptions.{name} must be finite and >= 0, got {v!r}")
+        c = self.centre_radius
+        if c is not None and (isinstance(c, bool) or not isinstance(c, (int, float)) or not math.isfinite(c) or c < 0):
+            raise InvalidInputError(f"EpisodeOptions.centre_radius must be None or finite and >= 0 m, got {c!r}")
         if not 0.0 <= self.tip_gain <= 1.0:
             raise InvalidInputError(f"EpisodeOptions.tip_gain must lie in [0, 1], got {self.tip_gain!r}")
         if isinstance(self.max_plans, bool) or int(self.max_plans) != self.max_plans or self.max_plans < 1:
@@ -270,8 +282,23 @@ class _Runner:
                     q_ref = r.q
                     p_ref = p_ref + shift
 
-    def release(self, q_back) -> None:
+    def release(self, grasp: Grasp | None, q_back) -> None:
+        """Forces off, the active tips back along their normals and up, the fingers to ``q_back``; then
+        wait (at most ``settle_time``) for the object to rest."""
         q = self.sim.joint_positions().copy()
+        if grasp is not None:
+            n = max(1, int(round(self.o.grasp_ramp / self.dt)))
+            pose = self.sim.object_pose()
+            for i in range(n):
+                self.step(q, grasp=grasp, force_scale=1.0 - (i + 1) / n)
+            out = (grasp.normals @ pose.rotation.T) * self.o.approach_clearance  # inward normals: step back
+            tips = self.robot.fingertip_positions(q)
+            for targets in (tips - out, tips - out + [0.0, 0.0, self.o.approach_lift]):
+                r = self.robot.ik(targets, seed=q, active=grasp.active)
+                if r.success:
+                    q1 = np.where(np.repeat(grasp.active, 3), r.q, q)
+                    self.move(q, q1, self.o.approach_time)
+                    q = q1
         self.move(q, q_back, 2 * self.o.approach_time)
         t_end = self.steps * self.dt + self.o.settle_time
         while self.steps * self.dt < t_end:
@@ -281,8 +308,16 @@ class _Runner:
 
     def run(self) -> None:
         q_home = self.sim.joint_positions().copy()
+        final_goal = self.goal
         while len(self.plans) < self.o.max_plans:
+            pose = self.sim.object_pose()
+            centring = (self.o.centre_radius is not None and final_goal.level > 1
+                        and math.hypot(pose.position[0], pose.position[1]) > self.o.centre_radius)
+            if centring:  # move-to-centre: a plan to the centre of the floor, then release
+                self.goal = Goal(Pose([0.0, 0.0, self.sim.obj.min_height]), 1, self.sim.obj)
+                self.log("moving the object to the centre")
             plan = self.plan()
+            self.goal = final_goal
             if not plan.found or plan.trajectory is None:
                 self.log("no executable plan; waiting")
                 self.hold(self.sim.joint_positions().copy(), 0.5)
@@ -290,12 +325,16 @@ class _Runner:
             self.approach(plan.grasp, plan.poses[0])
             self.log("grasped")
             if self.track(plan):
+                if centring:
+                    self.log("at the centre; releasing")
+                    self.release(plan.grasp, q_home)
+                    continue
                 self.log("trajectory done; holding")
                 if self.hold_at_goal(plan):
                     return
             self.drops += 1
             self.log("object dropped; releasing")
-            self.release(q_home)
+            self.release(plan.grasp, q_home)
         self.log(f"{self.o.max_plans} plans used; holding still")
         self.hold(self.sim.joint_positions().copy(), self.o.duration)
 

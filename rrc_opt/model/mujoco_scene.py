@@ -194,6 +194,8 @@ def build_scene(
     body = world.add_body(name="object", pos=[0, 0, obj.min_height])
     body.add_freejoint(name="object_joint")
     body.explicitinertial = True
+    body.ipos = [0.0, 0.0, 0.0]  # centre of mass at the box centre (it is not zero unless set)
+    body.iquat = [1.0, 0.0, 0.0, 0.0]
     body.mass = obj.mass
     body.inertia = np.diag(obj.inertia).tolist()
     body.add_geom(
