@@ -15,6 +15,26 @@ logging.getLogger(__name__).addHandler(logging.NullHandler())
 
 __version__ = "0.1.0"
 
+# The planning and episode entry points import CasADi, TOPPRA and MuJoCo: loaded on first use.
+_LAZY = {
+    "plan": ("planning", "plan"),
+    "PlanOptions": ("planning", "PlanOptions"),
+    "Planner": ("planning", "Planner"),
+    "plan_and_execute": ("control.episode", "plan_and_execute"),
+    "EpisodeOptions": ("control.episode", "EpisodeOptions"),
+}
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        import importlib
+
+        module, attr = _LAZY[name]
+        value = getattr(importlib.import_module(f".{module}", __name__), attr)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 __all__ = [
     "TriFinger",
     "ObjectSpec",
@@ -30,4 +50,5 @@ __all__ = [
     "RrcOptError",
     "InvalidInputError",
     "ModelError",
+    *_LAZY,
 ]

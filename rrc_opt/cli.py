@@ -1,13 +1,15 @@
 """Command-line tool ``rrc-opt``.
 
 ``rrc-opt run`` builds the models and the MuJoCo scene, samples an initial
-object pose and a goal, prints the scene and the initial cost, and plans a
-grasp and a timed trajectory to the goal from the object aligned on the floor.
+object pose and a goal (or reads the goal), and runs a full episode
+(:func:`rrc_opt.plan_and_execute`): plan, grasp, track, hold, re-plan after a
+drop, printing what happens as it happens, then the reward and the final cost.
 """
 
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 import time
 
@@ -15,60 +17,49 @@ import numpy as np
 
 
 def _run(args: argparse.Namespace) -> int:
-    from . import Goal, TriFinger, evaluate_state, sample_goal, sample_initial_pose
+    from . import Goal, State, TriFinger, evaluate_state, sample_goal, sample_initial_pose
+    from .control.episode import EpisodeOptions, plan_and_execute
     from .model.collision import CollisionModel
     from .model.mujoco_scene import build_scene
+    from .planning import PlanOptions, planner_for
 
     rng = np.random.default_rng(args.seed)
     t0 = time.perf_counter()
     robot = TriFinger.load()
     collision = CollisionModel(robot, args.object)
     scene = build_scene(args.object)
+    planner = planner_for(args.object)
+    planner.prepare()
     t_load = time.perf_counter() - t0
     start = sample_initial_pose(args.object, rng)
     goal = Goal.from_json(args.goal, obj=args.object) if args.goal else sample_goal(args.level, args.object, rng)
     scene.reset(robot.default_q, object_pose=start)
 
-    print("== rrc_opt scene ==")
+    print("== rrc_opt: one episode on the MuJoCo simulation ==")
     print(scene.summary())
-    print(f"Pinocchio model: nq = {robot.model.nq}, {robot.model.nframes} frames, fingertip frames "
-          f"{[robot.model.frames[i].name for i in robot.tip_frame_ids]}")
-    print(f"collision model: {len(collision.pairs)} pairs, capsule radii "
-          + ", ".join(f"{k} {c.radius * 1000:.1f} mm" for k, c in collision.capsules.items())
-          + f", fingertip radius {collision.tip_radius * 1000:.1f} mm")
-    print(f"models built in {t_load:.2f} s")
+    print(f"collision model: {len(collision.pairs)} pairs, fingertip radius {collision.tip_radius * 1000:.1f} mm")
+    print(f"models and optimisation problems built in {t_load:.2f} s")
     print(f"object: {scene.obj.name}, start {start}")
     print(f"goal (level {goal.level}): {goal.to_json()}")
-    q = scene.joint_positions()
-    print(f"fingertips (MuJoCo vs Pinocchio): max difference "
-          f"{np.abs(scene.fingertip_positions() - robot.fingertip_positions(q)).max():.2e} m")
-    print(f"default configuration in collision: {collision.in_collision(q, start)}")
-    cost = evaluate_state(goal, scene.object_pose())
-    print(f"initial cost per step: {cost:.4f}  (an episode of {120_000} steps held here scores {-cost * 120_000:.0f})")
+    cost = evaluate_state(goal, start)
+    print(f"initial cost per step: {cost:.4f} (held for the episode: reward {-cost * args.duration * 1000:.0f})")
+    print(f"episode: {args.duration:g} s of simulated time at 1 kHz")
 
-    # Planning from the object centred and aligned with the goal on the floor (what the
-    # move-to-centre and align primitives produce).
-    from . import Pose, State
-    from .planning import PlanOptions, Planner
-    from .task import resting_orientation
-
-    planner = Planner(args.object, robot)
-    t0 = time.perf_counter()
-    planner.prepare()
-    print(f"trajectory-optimisation problems built in {time.perf_counter() - t0:.2f} s")
-    face = None if not scene.obj.long_axis_cost else start.orientation
-    aligned = Pose([0.0, 0.0, scene.obj.min_height], resting_orientation(goal.pose.orientation, scene.obj, face))
-    state = State(robot.default_q, np.zeros(9), aligned, scene.obj)
-    print(f"aligned start: {aligned}, cost {evaluate_state(goal, aligned):.4f}")
-    plan = planner.plan(state, goal, options=PlanOptions(seed=args.seed))
-    st = plan.stats
-    print(f"plan: {plan.status} by {plan.produced_by or '-'}; {st['grasps_tried']} grasp(s) tried, "
-          f"{len(plan.positions)} waypoints, remaining cost {plan.cost:.4f} (goal region {plan.tolerance:.4f})")
-    print("stage times [ms]: " + ", ".join(f"{k[5:]} {v * 1e3:.1f}" for k, v in st.items() if k.startswith("time_")))
-    if plan.grasp is not None:
-        print(f"grasp: {plan.grasp}")
-    if plan.trajectory is not None:
-        print(f"trajectory: {plan.trajectory.duration:.3f} s (TOPPRA)")
+    handler = logging.StreamHandler(sys.stdout)
+    handler.setFormatter(logging.Formatter("  %(message)s"))
+    log = logging.getLogger("rrc_opt.control.episode")
+    log.addHandler(handler)
+    log.setLevel(logging.INFO)
+    try:
+        state = State(robot.default_q, np.zeros(9), start, scene.obj)
+        options = EpisodeOptions(duration=args.duration, plan=PlanOptions(seed=args.seed))
+        res = plan_and_execute(state, goal, options=options, sim=scene)
+    finally:
+        log.removeHandler(handler)
+    print(f"result: reward {res.reward:.1f} over {res.steps} steps (mean cost {res.mean_cost:.4f}), "
+          f"final cost {res.final_cost:.4f}, {len(res.plans)} plan(s), {res.drops} drop(s)")
+    print(f"final pose {res.final_pose}")
+    print("wall time [s]: " + ", ".join(f"{k} {v:.2f}" for k, v in res.wall_time.items()))
     return 0
 
 
@@ -80,6 +71,7 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--level", type=int, choices=[1, 2, 3, 4], default=4)
     run.add_argument("--seed", type=int, default=0)
     run.add_argument("--goal", help="RRC goal JSON (a string or a file) instead of a sampled goal")
+    run.add_argument("--duration", type=float, default=120.0, help="episode length [s] of simulated time")
     args = parser.parse_args(argv)
     from .errors import RrcOptError
 

@@ -89,6 +89,7 @@ class GraspController:
         mu = self.options.friction if self.options.friction is not None else float(friction)
         self.distributor = WrenchDistributor(3, mu=mu, min_normal_force=self.options.min_normal_force)
         self.last_forces = np.zeros((3, 3))
+        self.distributor_forces = np.zeros((3, 3))  # before the cap
         self.force_failures = 0
 
     def tip_forces(self, grasp: Grasp, object_pose: Pose, object_acceleration=None) -> np.ndarray:
@@ -102,8 +103,10 @@ class GraspController:
         if not res.found:
             self.force_failures += 1
             self.last_forces = np.zeros((3, 3))
+            self.distributor_forces = np.zeros((3, 3))
         else:
             f = res.forces @ R.T
+            self.distributor_forces = f.copy()
             peak = float(np.max(np.linalg.norm(f, axis=1)))
             if peak > self.options.max_tip_force:  # keep the directions, cap the magnitude
                 f *= self.options.max_tip_force / peak

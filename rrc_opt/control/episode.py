@@ -24,10 +24,14 @@ simulated time) on a :class:`~rrc_opt.model.mujoco_scene.MujocoScene`:
    (at most ``settle_time``), and plan again from there, at most ``max_plans``
    plans per episode.
 
-Move-to-centre (the RRC 2020 system's first primitive): while the object lies
-farther than ``centre_radius`` from the arena's centre, and the goal is above
-level 1, the plan goes to the centre of the floor (a level-1 goal) and the
-object is released there; grasps are easier to find at the centre.
+Move-to-centre and align (the RRC 2020 system's primitives, here planned like
+any other motion): while the object lies farther than ``centre_radius`` from
+the arena's centre, and the goal is above level 1, the plan goes to the centre
+of the floor (a level-1 goal) and the object is released there; grasps are
+easier to find at the centre. At level 4 the object is first brought to the
+centre resting in the orientation nearest the goal's (yaw and face down for the
+cube, yaw for the cuboid: :func:`~rrc_opt.task.resting_orientation`) unless it
+lies within ``align_tolerance`` (RRC cost) of that already.
 
 The reward is the RRC one: minus the sum over all control steps of the
 per-step cost (:func:`~rrc_opt.evaluate_state`).
@@ -48,7 +52,7 @@ from ..grasp.grasp import Grasp
 from ..model.mujoco_scene import MujocoScene, build_scene
 from ..model.trifinger import TriFinger
 from ..planning import Plan, PlanOptions, Planner, goal_cost_function, planner_for
-from ..task import Goal, Pose, State
+from ..task import Goal, Pose, State, resting_orientation
 from .controller import ControlOptions, GraspController
 
 __all__ = ["EpisodeOptions", "EpisodeResult", "plan_and_execute"]
@@ -77,6 +81,9 @@ class EpisodeOptions:
         count_planning_time: hold the robot still for as long as each plan took (wall time).
         centre_radius: an object whose centre is farther than this [m] from the arena's centre is
             first moved to the centre of the floor and released (move-to-centre; None: never).
+        align_tolerance: at level 4, an object whose RRC cost against the goal's resting orientation at
+            the centre exceeds this is first moved there and released (align; None: never).
+        max_preliminary: move-to-centre and align plans per episode at most; then the plans go to the goal.
     """
 
     duration: float = 120.0
@@ -88,11 +95,13 @@ class EpisodeOptions:
     grasp_ramp: float = 0.2
     drop_distance: float = 0.03
     settle_time: float = 1.0
-    max_plans: int = 5
+    max_plans: int = 8
     tip_period: float = 0.15
     tip_gain: float = 0.5
     count_planning_time: bool = True
     centre_radius: float | None = 0.06
+    align_tolerance: float | None = 0.05
+    max_preliminary: int = 2
 
     def __post_init__(self):
         if not isinstance(self.plan, PlanOptions):
@@ -107,13 +116,16 @@ class EpisodeOptions:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise InvalidInputError(f"EpisodeOptions.{name} must be finite and >= 0, got {v!r}")
-        c = self.centre_radius
-        if c is not None and (isinstance(c, bool) or not isinstance(c, (int, float)) or not math.isfinite(c) or c < 0):
-            raise InvalidInputError(f"EpisodeOptions.centre_radius must be None or finite and >= 0 m, got {c!r}")
+        for name in ("centre_radius", "align_tolerance"):
+            c = getattr(self, name)
+            if c is not None and (isinstance(c, bool) or not isinstance(c, (int, float)) or not math.isfinite(c) or c < 0):
+                raise InvalidInputError(f"EpisodeOptions.{name} must be None or finite and >= 0, got {c!r}")
         if not 0.0 <= self.tip_gain <= 1.0:
             raise InvalidInputError(f"EpisodeOptions.tip_gain must lie in [0, 1], got {self.tip_gain!r}")
-        if isinstance(self.max_plans, bool) or int(self.max_plans) != self.max_plans or self.max_plans < 1:
-            raise InvalidInputError(f"EpisodeOptions.max_plans must be an integer >= 1, got {self.max_plans!r}")
+        for name, low in (("max_plans", 1), ("max_preliminary", 0)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
+                raise InvalidInputError(f"EpisodeOptions.{name} must be an integer >= {low}, got {v!r}")
 
 
 @dataclass
@@ -306,16 +318,33 @@ class _Runner:
             if np.linalg.norm(self.sim.object_velocity()) < 0.01:
                 break
 
+    def preliminary_goal(self, goal: Goal) -> Goal:
+        """The goal of the next plan: ``goal``, or a goal on the floor at the centre that the object is
+        moved to and released at first (move-to-centre; for level 4 also aligned with ``goal``)."""
+        pose = self.sim.object_pose()
+        obj = self.sim.obj
+        tries = sum(1 for _, text in self.events if text.startswith(("aligning", "moving the object")))
+        if tries >= self.o.max_preliminary:
+            return goal
+        if goal.level == 4 and self.o.align_tolerance is not None:
+            face = pose.orientation if obj.long_axis_cost else None  # the cube: yaw and pitch; the cuboid: yaw
+            target = resting_orientation(goal.pose.orientation, obj, face)
+            aligned = Goal(Pose([0.0, 0.0, float(obj.min_height)], target), 4, obj)
+            if goal_cost_function(aligned)(pose.position, pose.orientation) > self.o.align_tolerance:
+                self.log("aligning the object with the goal at the centre")
+                return aligned
+        if (self.o.centre_radius is not None and goal.level > 1
+                and math.hypot(pose.position[0], pose.position[1]) > self.o.centre_radius):
+            self.log("moving the object to the centre")
+            return Goal(Pose([0.0, 0.0, float(obj.min_height)]), 1, obj)
+        return goal
+
     def run(self) -> None:
         q_home = self.sim.joint_positions().copy()
         final_goal = self.goal
         while len(self.plans) < self.o.max_plans:
-            pose = self.sim.object_pose()
-            centring = (self.o.centre_radius is not None and final_goal.level > 1
-                        and math.hypot(pose.position[0], pose.position[1]) > self.o.centre_radius)
-            if centring:  # move-to-centre: a plan to the centre of the floor, then release
-                self.goal = Goal(Pose([0.0, 0.0, self.sim.obj.min_height]), 1, self.sim.obj)
-                self.log("moving the object to the centre")
+            self.goal = self.preliminary_goal(final_goal)
+            centring = self.goal is not final_goal
             plan = self.plan()
             self.goal = final_goal
             if not plan.found or plan.trajectory is None:

@@ -1,0 +1,171 @@
+"""Tests of the controller (torques, fingertip forces against MuJoCo's contact forces) and of the episode loop."""
+
+import mujoco
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from rrc_opt import CUBE, CUBOID, Goal, InvalidInputError, Pose, State, TriFinger, sample_goal, sample_initial_pose
+from rrc_opt.control import ControlOptions, EpisodeOptions, GraspController, plan_and_execute
+from rrc_opt.control.controller import GRAVITY
+from rrc_opt.grasp.sampler import GraspSampler
+from rrc_opt.model.collision import CollisionModel
+from rrc_opt.model.mujoco_scene import build_scene
+from rrc_opt.planning import PlanOptions
+from rrc_opt.traj.optimize import OptOptions
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return build_scene("cube")
+
+
+def test_gravity_compensation_and_pd_hold_still(robot, scene):
+    ctrl = GraspController(robot, CUBE.mass, CUBE.friction)
+    q0 = robot.default_q + 0.1
+    scene.reset(q0, object_pose=Pose([0.0, 0.0, CUBE.min_height]))
+    for _ in range(1000):
+        scene.set_torques(ctrl.torques(scene.joint_positions(), scene.joint_velocities(), q0))
+        scene.step()
+    assert np.abs(scene.joint_positions() - q0).max() < 1e-3
+    assert np.abs(scene.joint_velocities()).max() < 1e-3
+
+
+def test_commanded_tip_force_is_the_contact_force_in_mujoco(robot, scene):
+    """Finger 0 pushes down on the floor with J^T f (no stiffness): at rest MuJoCo's floor contact force on
+    that finger equals -f (Pinocchio's Jacobian, the torque map and the sign convention agree with MuJoCo)."""
+    r = CollisionModel(robot, "cube").tip_radius
+    q = robot.default_q.copy()
+    q[:3] = robot.ik_finger(0, [0.05, 0.08, r + 0.002], seed=q[:3]).q
+    scene.reset(q, object_pose=Pose([-0.1, -0.05, CUBE.min_height]))
+    ctrl = GraspController(robot, CUBE.mass, CUBE.friction, ControlOptions(kp=0.0, kd=0.05))
+    f = np.array([0.0, 0.0, -1.5])  # the force the tip applies to the floor [N]
+    for _ in range(1500):
+        qm = scene.joint_positions()
+        J = robot.fingertip_jacobians(qm)
+        tau = ctrl.torques(qm, scene.joint_velocities(), qm) + J[0].T @ f
+        tau[3:] = ctrl.torques(qm, scene.joint_velocities(), robot.default_q)[3:]
+        scene.set_torques(tau)
+        scene.step()
+    m, d = scene.model, scene.data
+    floor = m.geom("floor").id
+    lower0 = m.body("finger_lower_link_0").id
+    total = np.zeros(3)
+    for i in range(d.ncon):
+        c = d.contact[i]
+        if floor in (c.geom1, c.geom2) and lower0 in (m.geom_bodyid[c.geom1], m.geom_bodyid[c.geom2]):
+            w = np.zeros(6)
+            mujoco.mj_contactForce(m, d, i, w)
+            fw = c.frame.reshape(3, 3).T @ w[:3]  # on geom2, from geom1
+            total += fw if m.geom_bodyid[c.geom2] == lower0 else -fw
+    assert np.linalg.norm(total + f) < 0.02 * np.linalg.norm(f)  # the floor pushes back with -f
+
+
+@pytest.mark.parametrize("obj", [CUBE, CUBOID])
+def test_tip_forces_give_the_object_its_wrench_in_the_world_frame(robot, obj):
+    """Sum of forces m (a - g), no torque about the centre, each force inside its friction cone and pushing,
+    for grasps at random object orientations (the distribution runs in the object frame)."""
+    rng = np.random.default_rng(3)
+    sampler = GraspSampler(robot, obj)
+    ctrl = GraspController(robot, obj.mass, obj.friction, ControlOptions(max_tip_force=1e3))
+    checked = 0
+    for _ in range(20):
+        pose = Pose([0.0, 0.0, 0.06], Rotation.random(random_state=rng).as_quat())
+        grasp = next((g for g in sampler.sample(pose, robot.default_q, rng, budget=1.0) if g.n_active == 3), None)
+        if grasp is None:
+            continue
+        a = rng.normal(size=3)
+        f = ctrl.tip_forces(grasp, pose, a)
+        if not np.any(f):
+            continue
+        checked += 1
+        R = pose.rotation
+        # Scaled down uniformly when the largest force would exceed the cap (near-singular grasps).
+        peak = np.linalg.norm(f, axis=1).max()
+        k = 1.0 if peak < ctrl.options.max_tip_force - 1e-9 else peak / np.linalg.norm(ctrl.distributor_forces, axis=1).max()
+        np.testing.assert_allclose(f.sum(axis=0), k * obj.mass * (a - GRAVITY), atol=1e-6)
+        np.testing.assert_allclose(np.cross(grasp.points @ R.T, f).sum(axis=0), 0.0, atol=1e-7)
+        n = grasp.normals @ R.T
+        fn = np.sum(f * n, axis=1)
+        ft = np.linalg.norm(f - fn[:, None] * n, axis=1)
+        assert np.all(fn >= k * ctrl.options.min_normal_force - 1e-6)
+        assert np.all(ft <= obj.friction * fn + 1e-6)
+    assert checked >= 10
+
+
+def test_tip_forces_are_capped(robot):
+    sampler = GraspSampler(robot, "cube")
+    pose = Pose([0.0, 0.0, 0.06])
+    grasp = next(g for g in sampler.sample(pose, robot.default_q, 0) if g.n_active == 3)
+    ctrl = GraspController(robot, CUBE.mass, CUBE.friction, ControlOptions(max_tip_force=0.5, min_normal_force=2.0))
+    f = ctrl.tip_forces(grasp, pose)
+    assert np.linalg.norm(f, axis=1).max() == pytest.approx(0.5)
+
+
+def test_control_options_and_inputs_are_checked(robot):
+    for bad in (dict(kp=-1.0), dict(kd=float("nan")), dict(min_normal_force=-0.1), dict(friction=0.0),
+                dict(max_tip_force=float("inf"))):
+        with pytest.raises(InvalidInputError):
+            ControlOptions(**bad)
+    with pytest.raises(InvalidInputError):
+        GraspController(robot, 0.0, 0.5)
+    ctrl = GraspController(robot, CUBE.mass, CUBE.friction)
+    with pytest.raises(InvalidInputError):
+        ctrl.torques(np.zeros(8), np.zeros(9), np.zeros(9))
+    grasp = next(GraspSampler(robot, "cube").sample(Pose([0, 0, 0.0325]), robot.default_q, 0))
+    with pytest.raises(InvalidInputError):
+        ctrl.torques(robot.default_q, np.zeros(9), robot.default_q, grasp=grasp)  # no object pose
+
+
+def test_episode_options_are_checked():
+    for bad in (dict(duration=0.0), dict(drop_distance=-1.0), dict(tip_gain=1.5), dict(max_plans=0),
+                dict(centre_radius=-0.1), dict(plan="fast"), dict(max_preliminary=1.5)):
+        with pytest.raises(InvalidInputError):
+            EpisodeOptions(**bad)
+
+
+def test_plan_and_execute_rejects_bad_input(robot):
+    state = State(robot.default_q, np.zeros(9), Pose([0, 0, CUBE.min_height]), CUBE)
+    goal = sample_goal(2, CUBE, 0)
+    with pytest.raises(InvalidInputError):
+        plan_and_execute(state, "goal")
+    with pytest.raises(InvalidInputError):
+        plan_and_execute(state, sample_goal(2, CUBOID, 0))
+    with pytest.raises(InvalidInputError):
+        plan_and_execute(state, goal, sim=build_scene("cuboid"))
+    with pytest.raises(InvalidInputError):
+        plan_and_execute(state, goal, options=PlanOptions())
+
+
+# Iteration- and node-limited planning, no planning time on the simulated clock: the same episode each run.
+_DETERMINISTIC = dict(plan=PlanOptions(budget=30.0, optimize=OptOptions(max_time=20.0)), count_planning_time=False)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_cube_level_2_episode_lifts_the_cube_to_the_goal(robot, scene, seed):
+    rng = np.random.default_rng(seed)
+    start = sample_initial_pose(CUBE, rng)
+    goal = sample_goal(2, CUBE, rng)
+    state = State(robot.default_q, np.zeros(9), start, CUBE)
+    res = plan_and_execute(state, goal, options=EpisodeOptions(duration=12.0, **_DETERMINISTIC), sim=scene)
+    assert res.steps == 12000
+    assert res.final_cost < 0.01  # the cube is held within ~2 mm of the goal at the end
+    assert res.events[-1][1] == "episode over"
+    times = [t for t, _ in res.events]
+    assert times == sorted(times)
+    assert any(text == "trajectory done; holding" for _, text in res.events)
+    # The reward is minus the summed per-step cost: its mean lies within the costs sampled every 10 ms.
+    trace = res.cost_trace
+    assert trace.shape == (1200, 2)
+    assert trace[:, 1].min() - 1e-9 <= res.mean_cost <= trace[:, 1].max() + 1e-9
+    assert res.reward == pytest.approx(-10.0 * trace[:, 1].sum(), rel=0.02)
+    assert res.reward > -0.5 * 12000 * trace[0, 1]  # better than holding the start pose for the episode
+
+
+def test_command_line_runs_an_episode(capsys):
+    from rrc_opt.cli import main
+
+    assert main(["run", "--level", "1", "--duration", "2", "--seed", "3"]) == 0
+    out = capsys.readouterr().out
+    assert "result: reward" in out and "plan 1:" in out and "episode over" in out
+    assert main(["run", "--duration", "-1"]) == 2
