@@ -24,6 +24,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_forces.py
 	$(PY) benchmarks/bench_planning.py
 	$(PY) benchmarks/rrt_vs_optimised.py
+	$(PY) benchmarks/bench_episode.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info
