@@ -24,6 +24,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from .errors import InvalidInputError
 from .grasp.grasp import Grasp
@@ -354,9 +355,27 @@ class Planner:
         return done(best)
 
     def _time(self, plan: Plan, options: PlanOptions, stats: dict) -> None:
-        """TOPPRA stage: time the final path (and the raw one when asked)."""
+        """Timing stage: time the final path (and the raw one when asked).
+
+        The timed path is a spline through the waypoints; where its fingertips stray more than
+        ``MAX_CONTACT_DRIFT`` from the contacts between waypoints, midpoints held by IK are inserted
+        (at most ``_DENSIFY_ROUNDS`` times) and the path is timed again."""
         t = time.perf_counter()
-        res = time_parametrize(plan.joints, plan.positions, plan.quaternions, self.robot, options.timing)
+        P, Q, J = plan.positions, plan.quaternions, plan.joints
+        for rounds in range(_DENSIFY_ROUNDS + 1):
+            res = time_parametrize(J, P, Q, self.robot, options.timing)
+            if not res.ok:
+                break
+            drift = self.spline_drift(res.trajectory, plan.grasp)
+            stats["timing_drift"] = drift
+            if drift <= MAX_CONTACT_DRIFT or rounds == _DENSIFY_ROUNDS:
+                break
+            P, Q, J = self._densify(plan.grasp, P, Q, J, options.grasp)
+        if len(P) != len(plan.positions):
+            stats["timing_densified"] = len(P) - len(plan.positions)
+            if plan.produced_by == "rrt":
+                plan.raw_positions, plan.raw_quaternions, plan.raw_joints = P, Q, J
+            plan.positions, plan.quaternions, plan.joints = P, Q, J
         stats["timing_status"] = res.status
         plan.trajectory = res.trajectory if res.ok else None
         if plan.produced_by == "rrt":
@@ -366,6 +385,40 @@ class Planner:
             plan.raw_trajectory = raw.trajectory if raw.ok else None
             stats["raw_timing_status"] = raw.status
         stats["time_timing"] = time.perf_counter() - t
+
+    def spline_drift(self, traj: Trajectory, grasp: Grasp) -> float:
+        """Largest distance [m] of an active fingertip from its contact on ``traj`` at a quarter, half and
+        three quarters of every waypoint interval (where the splines stray most)."""
+        tw = np.unique(traj.waypoint_times)
+        ts = (tw[:-1, None] + np.diff(tw)[:, None] * np.array([0.25, 0.5, 0.75])).ravel()
+        tips = self.robot.fingertip_positions_batch(traj.q(ts))
+        pos, quat = traj.object_pose(ts)
+        R = Rotation.from_quat(quat).as_matrix()
+        local = grasp.points - grasp.normals * grasp.tip_radius
+        targets = np.einsum("mij,kj->mki", R, local) + pos[:, None, :]
+        return float(np.max(np.linalg.norm(tips[:, grasp.active] - targets[:, grasp.active], axis=2)))
+
+    def _densify(self, grasp: Grasp, P, Q, J, grasp_options: GraspOptions):
+        """The path with a midpoint inserted in every interval: the interpolated pose, held by IK seeded from
+        the mean of the neighbours' joints (the mean itself where IK or the collision check fails there, or
+        where IK lands farther from the mean than half the neighbours' joint distance + 0.05 rad)."""
+        sampler = self.sampler(grasp_options)
+        Pm, Qm = [], []
+        for i in range(len(P) - 1):
+            a, b = se3.interpolate(P[i], Q[i], P[i + 1], Q[i + 1], [0.5])
+            Pm.append(a[0])
+            Qm.append(b[0])
+        Jm = []
+        for i, (p, q) in enumerate(zip(Pm, Qm)):
+            seed = 0.5 * (J[i] + J[i + 1])
+            j = sampler.realise(grasp, Pose(p, q), seed)
+            near = 0.5 * float(np.max(np.abs(J[i + 1] - J[i]))) + 0.05  # on the same IK branch as the chord
+            Jm.append(seed if j is None or np.max(np.abs(j - seed)) > near else j)
+        n = len(P)
+        out = [np.empty((2 * n - 1, d)) for d in (3, 4, 9)]
+        for X, A, M in zip(out, (P, Q, J), (Pm, Qm, Jm)):
+            X[0::2], X[1::2] = A, np.array(M)
+        return tuple(out)
 
     # ----------------------------------------------------------- optimisation
     def prepare(self, options: PlanOptions | None = None) -> None:
@@ -505,6 +558,10 @@ def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 # max over directions of the RRC position cost per metre of position error: sqrt(1/0.39^2 + 1/0.1^2) / 2
 _POSITION_COST_GAIN = math.hypot(1 / (2 * ARENA_RADIUS), 1 / MAX_HEIGHT) / 2
+
+MAX_CONTACT_DRIFT = 1e-3
+"""Largest fingertip distance [m] from its contact on a timed trajectory before the path is densified."""
+_DENSIFY_ROUNDS = 2
 
 START_SINK_TOLERANCE = 0.002
 """How far [m] the object's lowest corner may be below the floor at the start; the plan starts from the

@@ -5,7 +5,7 @@ import pinocchio as pin
 import pytest
 
 from rrc_opt import CUBE, CUBOID, Pose, evaluate_state
-from rrc_opt.planning import PlanOptions, Planner
+from rrc_opt.planning import Plan, PlanOptions, Planner
 from rrc_opt.traj.optimize import OptOptions
 from rrc_opt.traj.timing import TimingOptions, fixed_rate_duration
 
@@ -23,7 +23,7 @@ def planner(request, robot):
     return p
 
 
-def check_trajectory(robot, planner, plan, state, goal, timing: TimingOptions):
+def check_trajectory(robot, planner, plan, state, goal, timing: TimingOptions, against_fixed_rate: bool = True):
     traj = plan.trajectory
     s = traj.sample(1000.0)
     t, q, dq, ddq = s["t"], s["q"], s["dq"], s["ddq"]
@@ -56,7 +56,8 @@ def check_trajectory(robot, planner, plan, state, goal, timing: TimingOptions):
         assert ok, (k, {p: v for p, v in dist.items() if v < 0})
     assert drift <= 1e-3
     # TOPPRA is no slower than tracking the same waypoints at a fixed rate within the same limits.
-    assert traj.duration <= fixed_rate_duration(plan.joints, plan.positions, robot, timing) + 1e-9
+    if against_fixed_rate:
+        assert traj.duration <= fixed_rate_duration(plan.joints, plan.positions, robot, timing) + 1e-9
     return drift
 
 
@@ -77,3 +78,32 @@ def test_timed_trajectories_pass_checks_at_1khz(robot, planner, mode, level):
         check_trajectory(robot, planner, plan, state, goal, timing)
         n_checked += 1
     assert n_checked >= 2
+
+
+def test_sparse_path_is_densified_until_the_contacts_hold(robot, planner):
+    """Paths thinned to every n-th waypoint stray from the contacts between waypoints once splined; the
+    timing stage inserts IK-held midpoints until the 1 kHz samples keep every contact within 1 mm."""
+    from rrc_opt.traj.timing import time_parametrize
+
+    tried = 0
+    for seed in range(4):
+        state, goal = problem(planner.obj, 4, seed, robot)
+        plan = planner.plan(state, goal, PlanOptions(seed=seed, mode="rrt_only", timing=None, **OPTIONS))
+        if not plan.found:
+            continue
+        for every in (16, 32):
+            keep = np.unique(np.r_[np.arange(0, len(plan.positions), every), len(plan.positions) - 1])
+            sparse = Plan("success", plan.grasp, plan.positions[keep], plan.quaternions[keep], plan.joints[keep],
+                          cost=plan.cost, tolerance=plan.tolerance, produced_by="opt")
+            res = time_parametrize(sparse.joints, sparse.positions, sparse.quaternions, robot)
+            if not res.ok or planner.spline_drift(res.trajectory, plan.grasp) <= 2e-3:
+                continue
+            tried += 1
+            stats = {}
+            planner._time(sparse, PlanOptions(), stats)
+            assert sparse.trajectory is not None, stats
+            assert stats["timing_densified"] >= len(keep) - 1
+            assert stats["timing_drift"] <= 1e-3
+            # (a few far-apart waypoints: the fixed-rate baseline's one-segment velocity changes do not bound it)
+            check_trajectory(robot, planner, sparse, state, goal, TimingOptions(), against_fixed_rate=False)
+    assert tried >= 1
