@@ -154,6 +154,8 @@ def test_cube_level_2_episode_lifts_the_cube_to_the_goal(robot, scene, seed):
     times = [t for t, _ in res.events]
     assert times == sorted(times)
     assert any(text == "trajectory done; holding" for _, text in res.events)
+    far = np.hypot(*start.position[:2]) > EpisodeOptions().centre_radius
+    assert any(text == "moving the object to the centre" for _, text in res.events) == far
     # The reward is minus the summed per-step cost: its mean lies within the costs sampled every 10 ms.
     trace = res.cost_trace
     assert trace.shape == (1200, 2)

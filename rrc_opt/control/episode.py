@@ -181,6 +181,7 @@ class _Runner:
         self.events: list = []
         self.plans: list = []
         self.drops = 0
+        self.preliminary = 0  # move-to-centre and align plans made
         self.t_plan = 0.0
 
     # -------------------------------------------------------------- stepping
@@ -323,18 +324,19 @@ class _Runner:
         moved to and released at first (move-to-centre; for level 4 also aligned with ``goal``)."""
         pose = self.sim.object_pose()
         obj = self.sim.obj
-        tries = sum(1 for _, text in self.events if text.startswith(("aligning", "moving the object")))
-        if tries >= self.o.max_preliminary:
+        if self.preliminary >= self.o.max_preliminary:
             return goal
         if goal.level == 4 and self.o.align_tolerance is not None:
             face = pose.orientation if obj.long_axis_cost else None  # the cube: yaw and pitch; the cuboid: yaw
             target = resting_orientation(goal.pose.orientation, obj, face)
             aligned = Goal(Pose([0.0, 0.0, float(obj.min_height)], target), 4, obj)
             if goal_cost_function(aligned)(pose.position, pose.orientation) > self.o.align_tolerance:
+                self.preliminary += 1
                 self.log("aligning the object with the goal at the centre")
                 return aligned
         if (self.o.centre_radius is not None and goal.level > 1
                 and math.hypot(pose.position[0], pose.position[1]) > self.o.centre_radius):
+            self.preliminary += 1
             self.log("moving the object to the centre")
             return Goal(Pose([0.0, 0.0, float(obj.min_height)]), 1, obj)
         return goal
@@ -395,7 +397,10 @@ def plan_and_execute(state: State, goal: Goal, *, options: EpisodeOptions | None
     elif not isinstance(sim, MujocoScene) or sim.obj != goal.obj:
         raise InvalidInputError(f"sim must be a MujocoScene of the {goal.obj.name}")
     sim.reset(state.q, state.dq, state.object_pose)
-    runner = _Runner(sim, goal, options, planner_for(goal.obj))
+    planner = planner_for(goal.obj)
+    if options.plan.mode != "rrt_only":
+        planner.prepare(options.plan)  # the one-off CasADi builds stay off the simulated clock
+    runner = _Runner(sim, goal, options, planner)
     try:
         runner.run()
     except _EpisodeOver:
