@@ -24,6 +24,11 @@ simulated time) on a :class:`~rrc_opt.model.mujoco_scene.MujocoScene`:
    (at most ``settle_time``), and plan again from there, at most ``max_plans``
    plans per episode.
 
+Goals on the floor (level 1, and move-to-centre) are planned
+``carry_height`` higher: the object is carried, lowered onto the floor and
+released, and the fingers wait clear of it (a new plan starts when the object
+leaves the goal by ``drop_distance``).
+
 Move-to-centre and align (the RRC 2020 system's primitives, here planned like
 any other motion): while the object lies farther than ``centre_radius`` from
 the arena's centre, and the goal is above level 1, the plan goes to the centre
@@ -84,6 +89,8 @@ class EpisodeOptions:
         align_tolerance: at level 4, an object whose RRC cost against the goal's resting orientation at
             the centre exceeds this is first moved there and released (align; None: never).
         max_preliminary: move-to-centre and align plans per episode at most; then the plans go to the goal.
+        carry_height: a goal on the floor (level 1, and move-to-centre) is planned this much [m] higher; the
+            object is then lowered onto the floor and released (0: plan along the floor).
     """
 
     duration: float = 120.0
@@ -101,6 +108,7 @@ class EpisodeOptions:
     count_planning_time: bool = True
     centre_radius: float | None = 0.06
     align_tolerance: float | None = 0.05
+    carry_height: float = 0.015
     max_preliminary: int = 2
 
     def __post_init__(self):
@@ -112,7 +120,7 @@ class EpisodeOptions:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
                 raise InvalidInputError(f"EpisodeOptions.{name} must be finite and > 0, got {v!r}")
-        for name in ("approach_clearance", "approach_lift", "tip_period"):
+        for name in ("approach_clearance", "approach_lift", "tip_period", "carry_height"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise InvalidInputError(f"EpisodeOptions.{name} must be finite and >= 0, got {v!r}")
@@ -295,6 +303,37 @@ class _Runner:
                     q_ref = r.q
                     p_ref = p_ref + shift
 
+    def goal_is_carried(self, goal: Goal) -> bool:
+        return goal.level == 1 and self.o.carry_height > 0.0
+
+    def carried(self, goal: Goal) -> Goal:
+        """The goal to plan to: a goal on the floor (level 1) raised by ``carry_height``, so that the object
+        is carried, not dragged over the floor; other goals unchanged."""
+        if not self.goal_is_carried(goal):
+            return goal
+        p = goal.pose.position + [0.0, 0.0, self.o.carry_height]
+        return Goal(Pose(p, goal.pose.orientation), 3, goal.obj)
+
+    def place(self, plan: Plan) -> bool:
+        """Lower the held object by ``carry_height`` onto the floor; False when it was dropped."""
+        q = plan.trajectory.q(plan.trajectory.duration).copy()
+        tips = self.robot.fingertip_positions(q) - [0.0, 0.0, self.o.carry_height]
+        r = self.robot.ik(tips, seed=q, active=plan.grasp.active)
+        if r.success:
+            self.move(q, np.where(np.repeat(plan.grasp.active, 3), r.q, q), self.o.approach_time, plan.grasp, 1.0)
+        p_end = plan.trajectory.object_pose(plan.trajectory.duration)[0] - [0.0, 0.0, self.o.carry_height]
+        return bool(np.linalg.norm(self.sim.object_pose().position - p_end) <= self.o.drop_distance)
+
+    def wait_released(self, goal: Goal) -> bool:
+        """Keep the fingers still until the episode ends; False when the object leaves the goal (re-plan)."""
+        q = self.sim.joint_positions().copy()
+        i = 0
+        while True:
+            pose = self.step(q)
+            i += 1
+            if i % 100 == 0 and np.linalg.norm(pose.position - goal.pose.position) > self.o.drop_distance:
+                return False
+
     def release(self, grasp: Grasp | None, q_back) -> None:
         """Forces off, the active tips back along their normals and up, the fingers to ``q_back``; then
         wait (at most ``settle_time``) for the object to rest."""
@@ -345,8 +384,9 @@ class _Runner:
         q_home = self.sim.joint_positions().copy()
         final_goal = self.goal
         while len(self.plans) < self.o.max_plans:
-            self.goal = self.preliminary_goal(final_goal)
-            centring = self.goal is not final_goal
+            target = self.preliminary_goal(final_goal)
+            centring = target is not final_goal
+            self.goal = self.carried(target)
             plan = self.plan()
             self.goal = final_goal
             if not plan.found or plan.trajectory is None:
@@ -356,13 +396,23 @@ class _Runner:
             self.approach(plan.grasp, plan.poses[0])
             self.log("grasped")
             if self.track(plan):
-                if centring:
+                if self.goal_is_carried(target):
+                    if self.place(plan):
+                        self.release(plan.grasp, q_home)
+                        if centring:
+                            continue
+                        self.log("placed at the goal; waiting")
+                        if self.wait_released(target):
+                            return
+                        continue
+                elif centring:
                     self.log("at the centre; releasing")
                     self.release(plan.grasp, q_home)
                     continue
-                self.log("trajectory done; holding")
-                if self.hold_at_goal(plan):
-                    return
+                else:
+                    self.log("trajectory done; holding")
+                    if self.hold_at_goal(plan):
+                        return
             self.drops += 1
             self.log("object dropped; releasing")
             self.release(plan.grasp, q_home)
