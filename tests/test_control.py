@@ -171,3 +171,20 @@ def test_command_line_runs_an_episode(capsys):
     out = capsys.readouterr().out
     assert "result: reward" in out and "plan 1:" in out and "episode over" in out
     assert main(["run", "--duration", "-1"]) == 2
+
+
+def test_cube_level_1_episode_carries_places_and_lets_go(robot, scene):
+    rng = np.random.default_rng(0)
+    start = sample_initial_pose(CUBE, rng)
+    goal = sample_goal(1, CUBE, rng)
+    state = State(robot.default_q, np.zeros(9), start, CUBE)
+    res = plan_and_execute(state, goal, options=EpisodeOptions(duration=10.0, **_DETERMINISTIC), sim=scene)
+    assert "placed at the goal; waiting" in [text for _, text in res.events]
+    assert res.final_cost < 0.02  # resting on the floor within ~8 mm of the goal
+    assert abs(res.final_pose.position[2] - CUBE.min_height) < 1e-3
+    m, d = scene.model, scene.data
+    obj = m.geom("object").id
+    fingers = {m.body(f"finger_lower_link_{n}").id for n in ("0", "120", "240")}
+    touching = [i for i in range(d.ncon) if obj in (d.contact[i].geom1, d.contact[i].geom2)
+                and {m.geom_bodyid[d.contact[i].geom1], m.geom_bodyid[d.contact[i].geom2]} & fingers]
+    assert not touching  # released: no finger touches the cube
