@@ -55,5 +55,16 @@ def positive(value, name: str) -> float:
     return v
 
 
+def number(value, name: str, *, low: float = 0.0, strict: bool = False) -> float:
+    """Return ``value`` as a float, raising :class:`InvalidInputError` unless it is a real number (not a
+    bool or a string), finite and >= ``low`` (> ``low`` when ``strict``)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise InvalidInputError(f"{name} must be a number, got {value!r}")
+    v = float(value)
+    if not np.isfinite(v) or v < low or (strict and v == low):
+        raise InvalidInputError(f"{name} must be finite and {'>' if strict else '>='} {low:g}, got {value!r}")
+    return v
+
+
 def _fmt(shape: tuple) -> str:
     return "(" + ", ".join("n" if s == -1 else str(s) for s in shape) + ("," if len(shape) == 1 else "") + ")"

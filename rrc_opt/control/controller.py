@@ -18,12 +18,11 @@ them exceeds ``max_tip_force``. Torques are clipped to the motors' ±0.396 N m.
 from __future__ import annotations
 
 import logging
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from .._checks import as_array
+from .._checks import as_array, number
 from ..errors import InvalidInputError
 from ..grasp.forces import WrenchDistributor
 from ..grasp.grasp import Grasp
@@ -61,11 +60,9 @@ class ControlOptions:
 
     def __post_init__(self):
         for name in ("kp", "kd", "min_normal_force", "max_tip_force"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
-                raise InvalidInputError(f"ControlOptions.{name} must be finite and >= 0, got {v!r}")
-        if self.friction is not None and not (math.isfinite(self.friction) and self.friction > 0):
-            raise InvalidInputError(f"ControlOptions.friction must be None or finite and > 0, got {self.friction!r}")
+            number(getattr(self, name), f"ControlOptions.{name}")
+        if self.friction is not None:
+            number(self.friction, "ControlOptions.friction", strict=True)
 
 
 class GraspController:
@@ -83,9 +80,7 @@ class GraspController:
         self.options = options or ControlOptions()
         if not isinstance(self.options, ControlOptions):
             raise InvalidInputError(f"options must be ControlOptions, got {type(self.options).__name__}")
-        if not (math.isfinite(mass) and mass > 0):
-            raise InvalidInputError(f"mass must be finite and > 0 kg, got {mass!r}")
-        self.mass = float(mass)
+        self.mass = number(mass, "mass [kg]", strict=True)
         mu = self.options.friction if self.options.friction is not None else float(friction)
         self.distributor = WrenchDistributor(3, mu=mu, min_normal_force=self.options.min_normal_force)
         self.last_forces = np.zeros((3, 3))

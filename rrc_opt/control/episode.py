@@ -52,6 +52,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .._checks import number
 from ..errors import InvalidInputError
 from ..grasp.grasp import Grasp
 from ..model.mujoco_scene import MujocoScene, build_scene
@@ -117,17 +118,12 @@ class EpisodeOptions:
         if not isinstance(self.control, ControlOptions):
             raise InvalidInputError(f"control must be ControlOptions, got {type(self.control).__name__}")
         for name in ("duration", "approach_time", "grasp_ramp", "drop_distance", "settle_time"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
-                raise InvalidInputError(f"EpisodeOptions.{name} must be finite and > 0, got {v!r}")
+            number(getattr(self, name), f"EpisodeOptions.{name}", strict=True)
         for name in ("approach_clearance", "approach_lift", "tip_period", "carry_height"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
-                raise InvalidInputError(f"EpisodeOptions.{name} must be finite and >= 0, got {v!r}")
+            number(getattr(self, name), f"EpisodeOptions.{name}")
         for name in ("centre_radius", "align_tolerance"):
-            c = getattr(self, name)
-            if c is not None and (isinstance(c, bool) or not isinstance(c, (int, float)) or not math.isfinite(c) or c < 0):
-                raise InvalidInputError(f"EpisodeOptions.{name} must be None or finite and >= 0, got {c!r}")
+            if getattr(self, name) is not None:
+                number(getattr(self, name), f"EpisodeOptions.{name}")
         if not 0.0 <= self.tip_gain <= 1.0:
             raise InvalidInputError(f"EpisodeOptions.tip_gain must lie in [0, 1], got {self.tip_gain!r}")
         for name, low in (("max_plans", 1), ("max_preliminary", 0)):
@@ -184,6 +180,7 @@ class _Runner:
         self.n_steps = int(round(options.duration / sim.model.opt.timestep))
         self.dt = float(sim.model.opt.timestep)
         self.steps = 0
+        self.pose = sim.object_pose()  # the object's pose after the last step
         self.total_cost = 0.0
         self.trace: list = []
         self.events: list = []
@@ -201,13 +198,12 @@ class _Runner:
         if self.steps >= self.n_steps:
             raise _EpisodeOver
         sim = self.sim
-        pose = sim.object_pose()
-        tau = self.ctrl.torques(sim.joint_positions(), sim.joint_velocities(), q_ref, dq_ref, ddq_ref, grasp, pose,
-                                acc, force_scale)
+        tau = self.ctrl.torques(sim.joint_positions(), sim.joint_velocities(), q_ref, dq_ref, ddq_ref, grasp,
+                                self.pose, acc, force_scale)
         sim.set_torques(tau)
         sim.step()
         self.steps += 1
-        pose = sim.object_pose()
+        self.pose = pose = sim.object_pose()
         c = self.cost(pose.position, pose.orientation)
         self.total_cost += c
         if self.steps % 10 == 0:
