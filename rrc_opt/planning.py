@@ -72,7 +72,7 @@ class PlanOptions:
     """
 
     budget: float = 1.0
-    grasp_share: float = 0.2
+    grasp_share: float = 0.35
     max_attempts: int = 10
     tolerance_min: float = 0.01
     tolerance_max: float = 0.73
