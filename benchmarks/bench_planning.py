@@ -7,7 +7,9 @@ rrt_vs_optimised.py for the optimisation and TOPPRA stages).
 For each planner variant, level (2, 3, 4) and object, runs N problems
 (benchmarks/problems.py) with the default 1 s budget and prints and saves
 (benchmarks/results/bench_planning.json) the success rate, the remaining cost,
-median and p95 planning time, nodes and pose checks per plan.
+median and p95 planning time, nodes and pose checks per plan, and the share of
+plans that regrasp (the object set down on the way: ``PlanOptions.regrasp``; a
+regrasp plan's time and cost cover both of its plans).
 
 Usage: python benchmarks/bench_planning.py [N]   (default N = 100)
 """
@@ -39,7 +41,7 @@ def run(n: int) -> dict:
                     opts = PlanOptions(seed=k, rrt=RRTOptions(planner=variant), mode="rrt_only", timing=None)
                     plan = planner.plan(state, goal, opts)
                     recs.append((plan.found, plan.cost, plan.stats["time_total"], plan.stats["nodes"],
-                                 plan.stats["checks"], plan.stats["grasps_tried"]))
+                                 plan.stats["checks"], plan.stats["grasps_tried"], plan.then is not None))
                 found = np.array([r[0] for r in recs])
                 cost = np.array([r[1] for r in recs])
                 t = np.array([r[2] for r in recs]) * 1e3
@@ -54,16 +56,18 @@ def run(n: int) -> dict:
                     "nodes_median": float(np.median([r[3] for r in recs])),
                     "checks_median": float(np.median([r[4] for r in recs])),
                     "grasps_tried_mean": float(np.mean([r[5] for r in recs])),
+                    "regrasp_rate": float(np.mean([r[6] for r in recs])),
                 }
                 label = f"{level}" if pitch is None else f"{level} yaw only"
                 results[f"{obj}/{variant}/level{label.replace(' ', '_')}"] = entry
                 rows.append((obj, variant, label, f"{entry['success_rate']:.2f}", f"{entry['cost_median']:.4f}",
                              f"{entry['cost_le_0.01']:.2f}", f"{entry['time_ms_median']:.1f}", f"{entry['time_ms_p95']:.1f}",
-                             f"{entry['nodes_median']:.0f}", f"{entry['checks_median']:.0f}"))
+                             f"{entry['nodes_median']:.0f}", f"{entry['checks_median']:.0f}",
+                             f"{entry['regrasp_rate']:.2f}"))
                 print(*rows[-1], flush=True)
     print()
     print_table(rows, ("object", "planner", "level", "success", "cost med", "cost<=.01", "t med ms", "t p95 ms",
-                       "nodes", "checks"))
+                       "nodes", "checks", "regrasp"))
     return results
 
 

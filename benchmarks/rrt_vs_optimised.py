@@ -21,7 +21,8 @@ minimum of the integral of the squared jerk with zero end velocities and free
 end accelerations is ``120 |dq|^2 / T^5``; the 3 is the square root of the 9
 joints the RMS runs over), evaluated at 0.6 x the baseline's duration. The
 fixed-rate tracking of the raw waypoints (the RRC 2020 system's execution) is
-reported by its duration.
+reported by its duration. Regrasps are off (``regrasp="never"``): every variant
+returns one grasp's trajectory, the figures compare like with like.
 
 Usage: python benchmarks/rrt_vs_optimised.py [N per level and object]   (default 20)
 """
@@ -96,7 +97,8 @@ def main() -> None:
         for level in (2, 3, 4):
             for k, (state, goal) in enumerate(problems(obj, level, n)):
                 for name, (mode, profile) in VARIANTS.items():
-                    plan = planner.plan(state, goal, PlanOptions(seed=k, mode=mode, timing=TimingOptions(profile=profile)))
+                    plan = planner.plan(state, goal, PlanOptions(seed=k, mode=mode, regrasp="never",
+                                                                    timing=TimingOptions(profile=profile)))
                     rec = {"obj": obj, "level": level, "seed": k, "found": plan.found and plan.trajectory is not None,
                            "produced_by": plan.produced_by, **{st: plan.stats.get(st, 0.0) for st in STAGES}}
                     if rec["found"]:

@@ -18,6 +18,7 @@ goal orientation turned about its long axis to be nearest the start.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time
@@ -38,7 +39,8 @@ from .traj.optimize import OptOptions, TrajectoryOptimizer, resample
 from .traj.timing import TimingOptions, Trajectory, time_parametrize
 from .traj.rrt import PoseChecker, RRTOptions, path_length, plan_rrt, shortcut
 
-__all__ = ["Plan", "PlanOptions", "Planner", "plan", "planner_for", "goal_cost_function", "STATUSES", "MODES", "PRODUCERS"]
+__all__ = ["Plan", "PlanOptions", "Planner", "plan", "planner_for", "goal_cost_function", "STATUSES", "MODES", "PRODUCERS",
+           "REGRASP"]
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
@@ -46,6 +48,7 @@ logger.addHandler(logging.NullHandler())
 STATUSES = ("success", "no_feasible_grasp", "budget_exceeded", "goal_not_reached", "start_infeasible")
 MODES = ("opt_first", "rrt_then_opt", "rrt_only")
 PRODUCERS = ("opt", "rrt+opt", "rrt")
+REGRASP = ("auto", "never", "always")
 """What produced a plan's path: the optimisation from a straight line, the optimised RRT path, the RRT path."""
 
 
@@ -69,6 +72,14 @@ class PlanOptions:
         optimize: :class:`~rrc_opt.traj.optimize.OptOptions`.
         timing: :class:`~rrc_opt.traj.timing.TimingOptions` for the TOPPRA stage, or None to skip it.
         time_raw: also time the raw (RRT) path when the final path is an optimised one.
+        regrasp: one of :data:`REGRASP`. ``"auto"``: when no grasp that holds the object at both the
+            start and the goal turns up within ``grasp_share`` of the budget, plan a regrasp: carry the
+            object to a via pose on the floor, set it down, and plan from there (see :attr:`Plan.then`);
+            ``"never"``; ``"always"``: plan the regrasp first (for comparisons).
+        via_fractions: where the via poses lie, tried in turn: the start's position moved by these
+            fractions of the way to the goal's (x, y), on the floor, in the start orientation.
+        via_lift: height [m] above the via pose that the first plan ends at (the object is carried,
+            not dragged over the floor, and then lowered by this much).
     """
 
     budget: float = 1.0
@@ -83,6 +94,9 @@ class PlanOptions:
     optimize: OptOptions = field(default_factory=OptOptions)
     timing: TimingOptions | None = field(default_factory=TimingOptions)
     time_raw: bool = False
+    regrasp: str = "auto"
+    via_fractions: tuple = (0.6, 0.3)
+    via_lift: float = 0.015
 
     def __post_init__(self):
         if self.mode not in MODES:
@@ -103,6 +117,13 @@ class PlanOptions:
             )
         if not isinstance(self.rrt, RRTOptions) or not isinstance(self.grasp, GraspOptions):
             raise InvalidInputError("rrt must be RRTOptions and grasp GraspOptions")
+        if self.regrasp not in REGRASP:
+            raise InvalidInputError(f"regrasp must be one of {REGRASP}, got {self.regrasp!r}")
+        fr = self.via_fractions
+        if not (isinstance(fr, tuple) and all(isinstance(f, (int, float)) and 0.0 < f <= 1.0 for f in fr)):
+            raise InvalidInputError(f"via_fractions must be a tuple of numbers in (0, 1], got {fr!r}")
+        if not (isinstance(self.via_lift, (int, float)) and 0.0 <= self.via_lift <= 0.05):
+            raise InvalidInputError(f"via_lift must lie in [0, 0.05] m, got {self.via_lift!r}")
 
     def tolerance(self, attempt: int) -> float:
         """Goal-region size [RRC cost] of attempt ``attempt`` (0-based)."""
@@ -130,8 +151,12 @@ class Plan:
             ``stats["timing_status"]`` says why).
         raw_trajectory: the raw path timed the same way (when ``time_raw``, or when
             the final path is the raw one).
-        cost: RRC cost of the path's last pose. tolerance: goal region used.
+        cost: RRC cost of the path's last pose (of ``then``'s last pose for a regrasp plan).
+        tolerance: goal region used.
         stats: grasps tried, nodes, pose checks, wall time per stage [s].
+        via: for a regrasp plan, the pose on the floor the object is set down at; this plan's path ends
+            ``via_lift`` above it. None otherwise.
+        then: for a regrasp plan, the plan from ``via`` to the goal (with another grasp). None otherwise.
     """
 
     status: str
@@ -148,6 +173,8 @@ class Plan:
     produced_by: str = ""
     trajectory: Trajectory | None = None
     raw_trajectory: Trajectory | None = None
+    via: Pose | None = None
+    then: "Plan | None" = None
 
     @property
     def found(self) -> bool:
@@ -163,9 +190,10 @@ class Plan:
         return path_length(self.positions, self.quaternions)
 
     def __repr__(self):
+        via = "" if self.then is None else f", via={np.round(self.via.position, 4).tolist()}"
         return (
             f"Plan(status={self.status!r}, by={self.produced_by!r}, nodes={len(self.positions)}, cost={self.cost:.4f}, "
-            f"tolerance={self.tolerance:.4f}, time={self.stats.get('time_total', math.nan) * 1e3:.1f} ms)"
+            f"tolerance={self.tolerance:.4f}{via}, time={self.stats.get('time_total', math.nan) * 1e3:.1f} ms)"
         )
 
 
@@ -226,17 +254,26 @@ class Planner:
             and p[2] <= MAX_HEIGHT + 1e-9
         )
 
-    def _goal_target(self, goal: Goal, start: Pose):
+    def _goal_targets(self, goal: Goal, start: Pose) -> list:
+        """Goal targets [(position (3,), quaternion (4,))], the preferred one first.
+
+        Levels 1-3: the goal position at the start orientation. Level 4: the goal pose; for the
+        cuboid, whose rotation about its long (y) axis is free, the goal turned about that axis in steps
+        of ``SPIN_STEP``, nearest the start first (those that keep the object in the workspace)."""
         if goal.level != 4:
-            return goal.pose.position.copy(), start.orientation.copy()
+            return [(goal.pose.position.copy(), start.orientation.copy())]
         if not goal.obj.long_axis_cost:
-            return goal.pose.position.copy(), goal.pose.orientation.copy()
-        # Turn the goal about its long (y) axis to the orientation nearest the start.
-        th = np.linspace(-np.pi, np.pi, 361)[:-1]
-        spin = np.stack([np.zeros_like(th), np.sin(th / 2), np.zeros_like(th), np.cos(th / 2)], axis=1)
-        cands = _quat_mul(goal.pose.orientation, spin)
-        best = cands[np.argmin(se3.rotation_angle(cands, start.orientation))]
-        return goal.pose.position.copy(), best
+            return [(goal.pose.position.copy(), goal.pose.orientation.copy())]
+        # The spin about the long axis nearest the start, then the others in steps, nearest first.
+        th = np.linspace(-np.pi, np.pi, 721)[:-1]
+        cands = _quat_mul(goal.pose.orientation, _spin_y(th))
+        best = th[np.argmin(se3.rotation_angle(cands, start.orientation))]
+        steps = np.arange(0.0, 2 * np.pi - 1e-9, SPIN_STEP)
+        quats = _quat_mul(goal.pose.orientation, _spin_y(best + steps))
+        quats = quats[np.argsort(se3.rotation_angle(quats, start.orientation), kind="stable")]
+        p = goal.pose.position
+        out = [(p.copy(), q) for q in quats if self.object_ok(p, quat_to_matrix(q))]
+        return out or [(p.copy(), quats[0])]
 
     def _pose_sampler(self, goal: Goal, start: Pose, target_q: np.ndarray):
         r_max = ARENA_RADIUS - float(np.min(self.obj.half_size))
@@ -279,7 +316,7 @@ class Planner:
                  "planner": options.rrt.planner, "mode": options.mode}
 
         def done(plan: Plan) -> Plan:
-            if plan.found and options.timing is not None:
+            if plan.found and options.timing is not None and plan.then is None:  # (a regrasp plan is timed)
                 self._time(plan, options, stats)
             stats["time_total"] = time.perf_counter() - t0
             plan.stats = stats
@@ -294,16 +331,60 @@ class Planner:
         if not self.object_ok(start.position, start.rotation):
             return done(Plan("start_infeasible"))
         cost = goal_cost_function(goal)
-        target = self._goal_target(goal, start)
-        sample_pose = self._pose_sampler(goal, start, target[1])
+        targets = self._goal_targets(goal, start)
+        samplers = {}
         sampler = self.sampler(options.grasp)
         kind = "position" if goal.level != 4 else ("long_axis" if goal.obj.long_axis_cost else "orientation")
-        best: Plan | None = None
-        for attempt, grasp in enumerate(self._grasps(sampler, state, target, options, t0, stats)):
+        best = None  # (grasp, target, checker, tolerance, RRTResult) of the path that came nearest the goal
+        stopped_early, tol_next = False, math.nan
+
+        def finish(grasp, target, checker, res, tol) -> Plan:
+            """A successful plan from an RRT path: shortcut (while budget is left) and optimised (unless
+            ``rrt_only`` or too little budget is left)."""
+            nonlocal deadline
+            P, Q, J = res.positions, res.quaternions, res.joints
+            if time.perf_counter() < deadline:
+                ts = time.perf_counter()
+                n0 = checker.checks
+                P, Q, J = shortcut(checker, P, Q, J, options.rrt.n_shortcuts, rng)
+                stats["time_shortcut"] += time.perf_counter() - ts
+                stats["checks"] += checker.checks - n0
+            plan = Plan("success", grasp, P, Q, J, P, Q, J, cost(P[-1], Q[-1]), tol, produced_by="rrt")
+            if options.mode != "rrt_only" and deadline - time.perf_counter() < options.optimize.max_time:
+                stats["opt_fallback"].append("skipped: budget")
+            elif options.mode != "rrt_only":
+                n = self.optimizer(options.optimize).n_knots(path_length(P, Q))
+                deadline += self._build(n, options, stats)
+                Po, Qo, Jo = self._optimise(sampler, grasp, resample(P, Q, J, n), target, kind, tol, cost, options, stats)
+                if Po is not None:
+                    plan.positions, plan.quaternions, plan.joints = Po, Qo, Jo
+                    plan.cost, plan.produced_by = cost(Po[-1], Qo[-1]), "rrt+opt"
+            return plan
+
+        if options.regrasp == "always":
+            plan = self._regrasp(state, goal, options, deadline, stats)
+            if plan is not None:
+                return done(plan)
+        attempt = -1
+        for grasp, t_index in self._grasps(sampler, state, targets, options, t0, stats):
+            if grasp is None:  # the goal-holding grasps are used up
+                if options.regrasp == "auto" and stats.get("grasps_sampled", 0) == 0:
+                    plan = self._regrasp(state, goal, options, deadline, stats)
+                    if plan is not None:
+                        return done(plan)
+                continue
+            attempt += 1
             if attempt >= options.max_attempts or time.perf_counter() >= deadline:
                 break
-            stats["grasps_tried"] += 1
             tol = options.tolerance(attempt)
+            if best is not None and best[4].cost <= tol:
+                stopped_early, tol_next = True, tol  # the nearest path so far ends inside this goal region
+                break
+            stats["grasps_tried"] += 1
+            target = targets[t_index]
+            if t_index not in samplers:
+                samplers[t_index] = self._pose_sampler(goal, start, target[1])
+            sample_pose = samplers[t_index]
             realise = self._realiser(sampler, grasp)
             checker = PoseChecker(realise, options.rrt.max_joint_step, options.rrt.edge_resolution)
             opt_time = deadline - time.perf_counter() >= options.optimize.max_time
@@ -322,37 +403,61 @@ class Planner:
             stats["nodes"] += res.nodes
             stats["checks"] += res.checks
             if res.found:
-                ts = time.perf_counter()
-                n0 = checker.checks
-                P, Q, J = shortcut(checker, res.positions, res.quaternions, res.joints, options.rrt.n_shortcuts, rng)
-                stats["time_shortcut"] += time.perf_counter() - ts
-                stats["checks"] += checker.checks - n0
-                plan = Plan("success", grasp, P, Q, J, P, Q, J, cost(P[-1], Q[-1]), tol, produced_by="rrt")
-                if options.mode != "rrt_only" and deadline - time.perf_counter() < options.optimize.max_time:
-                    stats["opt_fallback"].append("skipped: budget")
-                elif options.mode != "rrt_only":
-                    n = self.optimizer(options.optimize).n_knots(path_length(P, Q))
-                    deadline += self._build(n, options, stats)
-                    Po, Qo, Jo = self._optimise(sampler, grasp, resample(P, Q, J, n), target, kind, tol, cost, options, stats)
-                    if Po is not None:
-                        plan.positions, plan.quaternions, plan.joints = Po, Qo, Jo
-                        plan.cost, plan.produced_by = cost(Po[-1], Qo[-1]), "rrt+opt"
-                return done(plan)
-            if best is None or res.cost < best.cost:
-                best = Plan("goal_not_reached", grasp, res.positions, res.quaternions, res.joints,
-                            res.positions, res.quaternions, res.joints, res.cost, tol)
+                return done(finish(grasp, target, checker, res, tol))
+            if best is None or res.cost < best[4].cost:
+                best = (grasp, target, checker, tol, res)
         if best is None:
             status = "budget_exceeded" if time.perf_counter() >= deadline else "no_feasible_grasp"
             return done(Plan(status))
-        # Out of budget or grasps: the goal region has grown to its largest size, which the path that
-        # came nearest the goal may reach.
-        tol = options.tolerance_max
-        if best.cost <= tol:
-            best.status, best.tolerance, best.produced_by = "success", tol, "rrt"
-            return done(best)
+        grasp, target, checker, tol_used, res = best
+        # The path that came nearest the goal, accepted when it ends inside the goal region the loop has
+        # grown to: that of the next attempt, or at the end of the budget or the grasps the largest one.
+        tol = tol_next if stopped_early else options.tolerance_max
+        if res.cost <= tol:
+            return done(finish(grasp, target, checker, res, tol))
+        plan = Plan("goal_not_reached", grasp, res.positions, res.quaternions, res.joints,
+                    res.positions, res.quaternions, res.joints, res.cost, tol_used)
         if time.perf_counter() >= deadline:
-            best.status = "budget_exceeded"
-        return done(best)
+            plan.status = "budget_exceeded"
+        return done(plan)
+
+    def _regrasp(self, state: State, goal: Goal, options: PlanOptions, deadline: float, stats: dict) -> Plan | None:
+        """A regrasp plan (see :attr:`PlanOptions.regrasp`), or None when none is found in time.
+
+        For each of ``via_fractions`` in turn: plan the object from the start to ``via_lift`` above the
+        via point on the floor (start orientation), then from the pose set down there to the goal. The
+        second plan counts only when it reaches its goal region by search, not by the largest region."""
+        start = state.object_pose
+        lowest = -float(np.min((self.obj.corners @ start.rotation.T)[:, 2]))
+        fractions = options.via_fractions
+        for i, f in enumerate(fractions):
+            remaining = deadline - time.perf_counter()
+            if remaining <= 0.0:
+                return None
+            share = remaining / (len(fractions) - i + (1 if options.regrasp == "auto" else 0))
+            xy = start.position[:2] + f * (goal.pose.position[:2] - start.position[:2])
+            lifted = Pose([xy[0], xy[1], lowest + options.via_lift], start.orientation)
+            if not self.object_ok(lifted.position, lifted.rotation):
+                continue
+            sub = dataclasses.replace(options, regrasp="never", seed=options.seed + 101 * (i + 1))
+            first = self.plan(state, Goal(lifted, 3, self.obj), dataclasses.replace(sub, budget=0.3 * share))
+            if not first.found or first.tolerance >= options.tolerance_max:
+                continue
+            end, q_end = first.positions[-1], first.quaternions[-1]
+            low = -float(np.min((self.obj.corners @ quat_to_matrix(q_end).T)[:, 2]))
+            via = Pose([end[0], end[1], low], q_end)
+            rest = max(share - first.stats["time_total"], 1e-3)
+            then = self.plan(State(state.q, np.zeros(9), via, self.obj), goal, dataclasses.replace(sub, budget=rest))
+            stats["regrasp_tries"] = stats.get("regrasp_tries", 0) + 1
+            if then.found and then.tolerance < options.tolerance_max:
+                stats["regrasp"] = {"fraction": f, "first_goal": lifted.position, "first_cost": first.cost,
+                                    "first_tolerance": first.tolerance, "first": first.stats, "then": then.stats}
+                first.via, first.then = via, then
+                first.cost, first.tolerance = then.cost, then.tolerance
+                for key in ("grasps_tried", "nodes", "checks"):
+                    stats[key] += first.stats.get(key, 0) + then.stats.get(key, 0)
+                return first
+        return None
 
     def _time(self, plan: Plan, options: PlanOptions, stats: dict) -> None:
         """Timing stage: time the final path (and the raw one when asked).
@@ -509,29 +614,47 @@ class Planner:
                     return f"collision {pairs} at knot {i + t:.2f}"
         return ""
 
-    def _grasps(self, sampler: GraspSampler, state: State, target, options: PlanOptions, t0: float, stats: dict):
-        """Grasps to try, in order: those that also hold the object at the goal target (score order), found
-        within ``grasp_share`` of the budget, then grasps at the start alone."""
+    def _grasps(self, sampler: GraspSampler, state: State, targets, options: PlanOptions, t0: float, stats: dict):
+        """``(grasp, target index)`` pairs to try, in order: grasps that also hold the object at a goal
+        target, found within ``grasp_share`` of the budget, then grasps at the start alone (with the first
+        target), with ``(None, -1)`` in between. The goal-holding search takes one batch of contact sets at a time (each batch in score
+        order): every other batch for the first target, the others for the alternative targets in turn."""
         rng = as_rng(options.seed + 1)
-        goal_pose = Pose(*target)
-        streams = []
-        if self.object_ok(goal_pose.position, goal_pose.rotation):
-            streams.append(goal_pose)
-        streams.append(None)
-        for g in streams:
-            until = t0 + options.grasp_share * options.budget if g is not None else t0 + options.budget
-            budget = until - time.perf_counter()
-            if budget <= 0:
+        ok = [i for i, t in enumerate(targets) if self.object_ok(t[0], quat_to_matrix(t[1]))]
+        for indices, share in ((ok, options.grasp_share), ([None], 1.0)):
+            budget = t0 + share * options.budget - time.perf_counter()
+            if budget <= 0 or not indices:
+                if indices == ok:
+                    yield None, -1
                 continue
-            stream = sampler.sample(state.object_pose, state.q, rng, budget=budget, goal_pose=g)
-            while True:
-                tg = time.perf_counter()
-                grasp = next(stream, None)
-                stats["time_grasp"] += time.perf_counter() - tg
-                if grasp is None:
+            streams = {i: sampler.batches(state.object_pose, state.q, rng, budget,
+                                          None if i is None else Pose(*targets[i])) for i in indices}
+            others = indices[1:]
+            turn = 0
+            while streams:
+                live = [i for i in others if i in streams]
+                if indices[0] in streams and (turn % 2 == 0 or not live):
+                    i = indices[0]
+                elif live:
+                    i = live[(turn // 2) % len(live)]
+                else:
                     break
-                stats["grasps_sampled"] = stats.get("grasps_sampled", 0) + 1
-                yield grasp
+                turn += 1
+                tg = time.perf_counter()
+                batch = next(streams[i], None)
+                if batch is None:
+                    del streams[i]
+                    continue
+                while True:
+                    grasp = next(batch, None)
+                    stats["time_grasp"] += time.perf_counter() - tg
+                    if grasp is None:
+                        break
+                    stats["grasps_sampled"] = stats.get("grasps_sampled", 0) + 1
+                    yield grasp, (0 if i is None else i)
+                    tg = time.perf_counter()
+            if indices == ok:
+                yield None, -1
 
     def _realiser(self, sampler: GraspSampler, grasp: Grasp):
         def realise(p, q, seed):
@@ -541,6 +664,12 @@ class Planner:
             return sampler.realise(grasp, Pose(p, q), seed)
 
         return realise
+
+
+def _spin_y(th) -> np.ndarray:
+    """Quaternions (m, 4) of rotations by angles ``th`` (m,) [rad] about the y axis."""
+    th = np.asarray(th, dtype=float)
+    return np.stack([np.zeros_like(th), np.sin(th / 2), np.zeros_like(th), np.cos(th / 2)], axis=1)
 
 
 def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -562,6 +691,9 @@ _POSITION_COST_GAIN = math.hypot(1 / (2 * ARENA_RADIUS), 1 / MAX_HEIGHT) / 2
 MAX_CONTACT_DRIFT = 1e-3
 """Largest fingertip distance [m] from its contact on a timed trajectory before the path is densified."""
 _DENSIFY_ROUNDS = 2
+
+SPIN_STEP = math.radians(30.0)
+"""Step [rad] of the cuboid's level-4 goal targets about its long axis (see ``Planner._goal_targets``)."""
 
 START_SINK_TOLERANCE = 0.002
 """How far [m] the object's lowest corner may be below the floor at the start; the plan starts from the

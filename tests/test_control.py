@@ -1,5 +1,7 @@
 """Tests of the controller (torques, fingertip forces against MuJoCo's contact forces) and of the episode loop."""
 
+import dataclasses
+
 import mujoco
 import numpy as np
 import pytest
@@ -188,3 +190,24 @@ def test_cube_level_1_episode_carries_places_and_lets_go(robot, scene):
     touching = [i for i in range(d.ncon) if obj in (d.contact[i].geom1, d.contact[i].geom2)
                 and {m.geom_bodyid[d.contact[i].geom1], m.geom_bodyid[d.contact[i].geom2]} & fingers]
     assert not touching  # released: no finger touches the cube
+
+
+def test_cube_regrasp_episode_sets_down_at_the_via_pose_and_goes_on(robot, scene):
+    # Every first plan regrasps ("always"): the cube is carried to the via pose, set down, released, and
+    # the next plan (from where it lies, no regrasp) lifts it to the goal.
+    rng = np.random.default_rng(4)
+    goal = sample_goal(2, CUBE, rng)
+    start = Pose([0.01, -0.01, CUBE.min_height], Rotation.from_euler("z", 0.3).as_quat())
+    state = State(robot.default_q, np.zeros(9), start, CUBE)
+    opts = EpisodeOptions(duration=14.0, plan=dataclasses.replace(_DETERMINISTIC["plan"], regrasp="always"),
+                          count_planning_time=False)
+    res = plan_and_execute(state, goal, options=opts, sim=scene)
+    texts = [text for _, text in res.events]
+    assert "set down for a regrasp" in texts and "trajectory done; holding" in texts
+    first, second = res.plans[0], res.plans[1]
+    assert first.then is not None and second.then is None
+    # The second plan starts where the cube was set down: at the via pose, resting on the floor.
+    p = second.positions[0]
+    assert np.linalg.norm(p[:2] - first.via.position[:2]) < 0.01
+    assert abs(p[2] - CUBE.min_height) < 2e-3
+    assert res.final_cost < 0.01

@@ -40,7 +40,7 @@ def test_optimised_path_holds_the_grasp_and_smooths(robot, cube_planner):
     opt = cube_planner.optimizer(SLOW_OK)
     n = opt.n_knots(plan.length)
     guess = resample(plan.positions, plan.quaternions, plan.joints, n)
-    target = cube_planner._goal_target(goal, state.object_pose)
+    target = cube_planner._goal_targets(goal, state.object_pose)[0]
     res = opt.solve(guess, g.points - g.normals * g.tip_radius, g.active, target, "orientation", 0.002, 0.03)
     assert res.ok, res.status
     assert res.iterations > 0 and res.solve_time > 0

@@ -32,7 +32,24 @@ def problem(obj, level, seed, robot):
 
 
 def verify_path(robot, planner, plan, state, goal, substeps=4):
-    """Independent re-verification of a returned path (nodes and edges at a finer resolution)."""
+    """Independent re-verification of a returned path (nodes and edges at a finer resolution); for a
+    regrasp plan, of both its paths, the second from the via pose on the floor."""
+    if plan.then is not None:
+        info = plan.stats["regrasp"]
+        via = plan.via
+        corners = via.transform(planner.obj.corners)
+        assert abs(corners[:, 2].min()) < 1e-9  # resting on the floor
+        np.testing.assert_allclose(plan.positions[-1][:2], via.position[:2], atol=1e-12)
+        assert se3.rotation_angle(plan.quaternions[-1], via.orientation) < 1e-9
+        first_goal = Goal(Pose(info["first_goal"], state.object_pose.orientation), 3, planner.obj)
+        check_path(robot, planner, plan, state, first_goal, info["first_cost"], info["first_tolerance"], substeps)
+        assert plan.cost == plan.then.cost and plan.tolerance == plan.then.tolerance
+        _OPTIONS[id(plan.then)] = _OPTIONS[id(plan)]
+        return verify_path(robot, planner, plan.then, State(state.q, np.zeros(9), via, planner.obj), goal, substeps)
+    return check_path(robot, planner, plan, state, goal, plan.cost, plan.tolerance, substeps)
+
+
+def check_path(robot, planner, plan, state, goal, plan_cost, tolerance, substeps):
     obj = planner.obj
     g = plan.grasp
     P, Q, J = plan.positions, plan.quaternions, plan.joints
@@ -41,8 +58,8 @@ def verify_path(robot, planner, plan, state, goal, substeps=4):
     assert se3.rotation_angle(Q[0], state.object_pose.orientation) < 1e-9
     np.testing.assert_allclose(J[0], g.q)
     cost = evaluate_state(goal, Pose(P[-1], Q[-1]))
-    assert cost == pytest.approx(plan.cost, abs=1e-7)  # acos near 1 amplifies round-off
-    assert cost <= plan.tolerance + 1e-7
+    assert cost == pytest.approx(plan_cost, abs=1e-7)  # acos near 1 amplifies round-off
+    assert cost <= tolerance + 1e-7
     o = planner_options(plan)
     max_step = o.rrt.max_joint_step if plan.produced_by == "rrt" else o.optimize.max_joint_step
     assert np.all(np.abs(np.diff(J, axis=0)) <= max_step + 1e-12)
@@ -125,6 +142,28 @@ def test_every_planner_variant_passes_independent_verification(robot, planner, v
     assert found >= 5
 
 
+def test_regrasp_plans_pass_independent_verification(robot, planner):
+    # Forced regrasps: each plan carries the object to a via pose on the floor, between the start and the
+    # goal, then plans from there with a second grasp; both paths are verified.
+    opts = PlanOptions(budget=5.0, seed=2, mode="rrt_only", regrasp="always")
+    found = 0
+    for seed in range(4):
+        state, goal = problem(planner.obj, 4, seed, robot)
+        plan = planner.plan(state, goal, opts)
+        _OPTIONS[id(plan)] = opts
+        if plan.found and plan.then is not None:
+            found += 1
+            verify_path(robot, planner, plan, state, goal)
+            f = plan.stats["regrasp"]["fraction"]
+            assert f in opts.via_fractions
+            expected = state.object_pose.position[:2] + f * (goal.pose.position[:2] - state.object_pose.position[:2])
+            # The first plan ends inside its goal region around the via point (position cost <= tolerance).
+            assert np.linalg.norm(plan.via.position[:2] - expected) <= 2 * ARENA_RADIUS * 2 * opts.tolerance_max
+            assert plan.then.trajectory is not None and plan.trajectory is not None
+            assert plan.stats["time_total"] >= plan.stats["regrasp"]["then"]["time_total"]
+    assert found >= 3
+
+
 def test_same_seed_same_plan(robot, planner):
     state, goal = problem(planner.obj, 4, 1, robot)
     # Limits by iterations and nodes, not by time, so that the machine's load cannot change the result.
@@ -179,7 +218,8 @@ def test_goal_cost_function_equals_evaluate_state(planner):
 
 
 def test_options_validation():
-    for bad in (dict(budget=0), dict(max_attempts=0), dict(tolerance_min=0.5, tolerance_max=0.1), dict(grasp_share=0)):
+    for bad in (dict(budget=0), dict(max_attempts=0), dict(tolerance_min=0.5, tolerance_max=0.1), dict(grasp_share=0),
+                dict(regrasp="sometimes"), dict(via_fractions=(0.0,)), dict(via_fractions=[0.5]), dict(via_lift=-0.01)):
         with pytest.raises(InvalidInputError):
             PlanOptions(**bad)
     for bad in (dict(planner="prm"), dict(step_position=-1), dict(goal_bias=2), dict(max_nodes=0), dict(budget=float("nan"))):

@@ -29,6 +29,10 @@ Goals on the floor (level 1, and move-to-centre) are planned
 released, and the fingers wait clear of it (a new plan starts when the object
 leaves the goal by ``drop_distance``).
 
+A regrasp plan (:attr:`~rrc_opt.planning.Plan.then`) is executed in two turns
+of the loop: the object is carried to the via pose, set down and released, and
+the next plan starts from where it lies (no move-to-centre or align before it).
+
 Move-to-centre and align (the RRC 2020 system's primitives, here planned like
 any other motion): while the object lies farther than ``centre_radius`` from
 the arena's centre, and the goal is above level 1, the plan goes to the centre
@@ -187,6 +191,7 @@ class _Runner:
         self.plans: list = []
         self.drops = 0
         self.preliminary = 0  # move-to-centre and align plans made
+        self.set_down = False  # the object was set down for a regrasp (and not dropped since)
         self.t_plan = 0.0
 
     # -------------------------------------------------------------- stepping
@@ -232,7 +237,9 @@ class _Runner:
 
     def plan(self) -> Plan:
         k = len(self.plans)
-        opts = dataclasses.replace(self.o.plan, seed=self.o.plan.seed + 1000 * k)
+        # After a set-down for a regrasp, plan straight on (no regrasp after a regrasp).
+        extra = {"regrasp": "never"} if self.set_down else {}
+        opts = dataclasses.replace(self.o.plan, seed=self.o.plan.seed + 1000 * k, **extra)
         t = time.perf_counter()
         plan = self.planner.plan(self.state(), self.goal, opts)
         dt = time.perf_counter() - t
@@ -310,14 +317,14 @@ class _Runner:
         p = goal.pose.position + [0.0, 0.0, self.o.carry_height]
         return Goal(Pose(p, goal.pose.orientation), 3, goal.obj)
 
-    def place(self, plan: Plan) -> bool:
-        """Lower the held object by ``carry_height`` onto the floor; False when it was dropped."""
+    def place(self, plan: Plan, height: float) -> bool:
+        """Lower the held object by ``height`` [m] onto the floor; False when it was dropped."""
         q = plan.trajectory.q(plan.trajectory.duration).copy()
-        tips = self.robot.fingertip_positions(q) - [0.0, 0.0, self.o.carry_height]
+        tips = self.robot.fingertip_positions(q) - [0.0, 0.0, height]
         r = self.robot.ik(tips, seed=q, active=plan.grasp.active)
         if r.success:
             self.move(q, np.where(np.repeat(plan.grasp.active, 3), r.q, q), self.o.approach_time, plan.grasp, 1.0)
-        p_end = plan.trajectory.object_pose(plan.trajectory.duration)[0] - [0.0, 0.0, self.o.carry_height]
+        p_end = plan.trajectory.object_pose(plan.trajectory.duration)[0] - [0.0, 0.0, height]
         return bool(np.linalg.norm(self.sim.object_pose().position - p_end) <= self.o.drop_distance)
 
     def wait_released(self, goal: Goal) -> bool:
@@ -359,7 +366,7 @@ class _Runner:
         moved to and released at first (move-to-centre; for level 4 also aligned with ``goal``)."""
         pose = self.sim.object_pose()
         obj = self.sim.obj
-        if self.preliminary >= self.o.max_preliminary:
+        if self.preliminary >= self.o.max_preliminary or self.set_down:
             return goal
         if goal.level == 4 and self.o.align_tolerance is not None:
             face = pose.orientation if obj.long_axis_cost else None  # the cube: yaw and pitch; the cuboid: yaw
@@ -392,8 +399,14 @@ class _Runner:
             self.approach(plan.grasp, plan.poses[0])
             self.log("grasped")
             if self.track(plan):
-                if self.goal_is_carried(target):
-                    if self.place(plan):
+                if plan.then is not None:  # a regrasp: set the object down at the via pose, then plan again
+                    if self.place(plan, float(plan.positions[-1][2] - plan.via.position[2])):
+                        self.log("set down for a regrasp")
+                        self.release(plan.grasp, q_home)
+                        self.set_down = True
+                        continue
+                elif self.goal_is_carried(target):
+                    if self.place(plan, self.o.carry_height):
                         self.release(plan.grasp, q_home)
                         if centring:
                             continue
@@ -410,6 +423,7 @@ class _Runner:
                     if self.hold_at_goal(plan):
                         return
             self.drops += 1
+            self.set_down = False
             self.log("object dropped; releasing")
             self.release(plan.grasp, q_home)
         self.log(f"{self.o.max_plans} plans used; holding still")

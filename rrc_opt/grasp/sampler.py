@@ -282,6 +282,15 @@ class GraspSampler:
                 there too), and the score adds the joint motion between the two
                 configurations.
         """
+        for batch in self.batches(object_pose, q_current, rng, budget, goal_pose):
+            yield from batch
+
+    def batches(
+        self, object_pose: Pose, q_current, rng=0, budget: float | None = None, goal_pose: Pose | None = None
+    ) -> Iterator[Iterator[Grasp]]:
+        """The grasps of :meth:`sample` (same arguments), batch by batch: yields one iterator per batch
+        of contact sets, over that batch's feasible grasps in score order (possibly none). Lets a caller
+        interleave several searches, e.g. towards alternative goal poses."""
         self.check_pose(object_pose)
         if goal_pose is not None:
             self.check_pose(goal_pose)
@@ -314,8 +323,7 @@ class GraspSampler:
                 source, sets = "facing", self._facing_sets(rng, poses)
             else:
                 source, sets = "random", self._random_sets(rng)
-            for grasp in self._batch(sets, source, object_pose, q0, deadline, goal_pose):
-                yield grasp
+            yield self._batch(sets, source, object_pose, q0, deadline, goal_pose)
             if time.perf_counter() > deadline or b >= self.options.max_batches:
                 return
 
