@@ -73,9 +73,12 @@ class PlanOptions:
         timing: :class:`~rrc_opt.traj.timing.TimingOptions` for the TOPPRA stage, or None to skip it.
         time_raw: also time the raw (RRT) path when the final path is an optimised one.
         regrasp: one of :data:`REGRASP`. ``"auto"``: when no grasp that holds the object at both the
-            start and the goal turns up within ``grasp_share`` of the budget, plan a regrasp: carry the
+            start and the goal turns up within ``regrasp_after`` of the budget, plan a regrasp: carry the
             object to a via pose on the floor, set it down, and plan from there (see :attr:`Plan.then`);
-            ``"never"``; ``"always"``: plan the regrasp first (for comparisons).
+            when none is found, the search for a single grasp goes on. ``"never"``; ``"always"``: plan the
+            regrasp first (for comparisons).
+        regrasp_after: share of the budget after which ``"auto"`` plans a regrasp (at most
+            ``grasp_share``: the goal-holding search ends there).
         via_fractions: where the via poses lie, tried in turn: the start's position moved by these
             fractions of the way to the goal's (x, y), on the floor, in the start orientation.
         via_lift: height [m] above the via pose that the first plan ends at (the object is carried,
@@ -95,6 +98,7 @@ class PlanOptions:
     timing: TimingOptions | None = field(default_factory=TimingOptions)
     time_raw: bool = False
     regrasp: str = "auto"
+    regrasp_after: float = 0.15
     via_fractions: tuple = (0.6, 0.3)
     via_lift: float = 0.015
 
@@ -117,6 +121,8 @@ class PlanOptions:
             )
         if not isinstance(self.rrt, RRTOptions) or not isinstance(self.grasp, GraspOptions):
             raise InvalidInputError("rrt must be RRTOptions and grasp GraspOptions")
+        if not (isinstance(self.regrasp_after, (int, float)) and 0.0 < self.regrasp_after <= 1.0):
+            raise InvalidInputError(f"regrasp_after must lie in (0, 1], got {self.regrasp_after!r}")
         if self.regrasp not in REGRASP:
             raise InvalidInputError(f"regrasp must be one of {REGRASP}, got {self.regrasp!r}")
         fr = self.via_fractions
@@ -425,8 +431,9 @@ class Planner:
         """A regrasp plan (see :attr:`PlanOptions.regrasp`), or None when none is found in time.
 
         For each of ``via_fractions`` in turn: plan the object from the start to ``via_lift`` above the
-        via point on the floor (start orientation), then from the pose set down there to the goal. The
-        second plan counts only when it reaches its goal region by search, not by the largest region."""
+        via point on the floor (start orientation), then from the pose set down there to the goal, with
+        grasps that hold at both. The second plan counts only when it reaches its goal region by search,
+        not by the largest region."""
         start = state.object_pose
         lowest = -float(np.min((self.obj.corners @ start.rotation.T)[:, 2]))
         fractions = options.via_fractions
@@ -434,7 +441,9 @@ class Planner:
             remaining = deadline - time.perf_counter()
             if remaining <= 0.0:
                 return None
-            share = remaining / (len(fractions) - i + (1 if options.regrasp == "auto" else 0))
+            # Half of what is left for each via pose in turn ("auto": the search for a single grasp goes on
+            # after the last one); all of it for the last one of "always".
+            share = remaining if (options.regrasp == "always" and i == len(fractions) - 1) else remaining / 2
             xy = start.position[:2] + f * (goal.pose.position[:2] - start.position[:2])
             lifted = Pose([xy[0], xy[1], lowest + options.via_lift], start.orientation)
             if not self.object_ok(lifted.position, lifted.rotation):
@@ -447,7 +456,9 @@ class Planner:
             low = -float(np.min((self.obj.corners @ quat_to_matrix(q_end).T)[:, 2]))
             via = Pose([end[0], end[1], low], q_end)
             rest = max(share - first.stats["time_total"], 1e-3)
-            then = self.plan(State(state.q, np.zeros(9), via, self.obj), goal, dataclasses.replace(sub, budget=rest))
+            # Only grasps that hold at the via pose and at the goal: others would not reach the goal region.
+            then = self.plan(State(state.q, np.zeros(9), via, self.obj), goal,
+                             dataclasses.replace(sub, budget=rest, grasp_share=1.0, regrasp_after=1.0))
             stats["regrasp_tries"] = stats.get("regrasp_tries", 0) + 1
             if then.found and then.tolerance < options.tolerance_max:
                 stats["regrasp"] = {"fraction": f, "first_goal": lifted.position, "first_cost": first.cost,
@@ -617,14 +628,18 @@ class Planner:
     def _grasps(self, sampler: GraspSampler, state: State, targets, options: PlanOptions, t0: float, stats: dict):
         """``(grasp, target index)`` pairs to try, in order: grasps that also hold the object at a goal
         target, found within ``grasp_share`` of the budget, then grasps at the start alone (with the first
-        target), with ``(None, -1)`` in between. The goal-holding search takes one batch of contact sets at a time (each batch in score
-        order): every other batch for the first target, the others for the alternative targets in turn."""
+        target). ``(None, -1)`` comes once, after ``regrasp_after`` of the budget without a grasp or at
+        the end of the goal-holding search, whichever is first. The goal-holding search takes one batch of
+        contact sets at a time (each batch in score order): every other batch for the first target, the
+        others for the alternative targets in turn."""
         rng = as_rng(options.seed + 1)
         ok = [i for i, t in enumerate(targets) if self.object_ok(t[0], quat_to_matrix(t[1]))]
+        pause = True  # (None, -1) is still to come
         for indices, share in ((ok, options.grasp_share), ([None], 1.0)):
             budget = t0 + share * options.budget - time.perf_counter()
             if budget <= 0 or not indices:
-                if indices == ok:
+                if pause:
+                    pause = False
                     yield None, -1
                 continue
             streams = {i: sampler.batches(state.object_pose, state.q, rng, budget,
@@ -632,6 +647,9 @@ class Planner:
             others = indices[1:]
             turn = 0
             while streams:
+                if pause and time.perf_counter() > t0 + options.regrasp_after * options.budget:
+                    pause = False
+                    yield None, -1
                 live = [i for i in others if i in streams]
                 if indices[0] in streams and (turn % 2 == 0 or not live):
                     i = indices[0]
@@ -651,9 +669,11 @@ class Planner:
                     if grasp is None:
                         break
                     stats["grasps_sampled"] = stats.get("grasps_sampled", 0) + 1
+                    pause = False
                     yield grasp, (0 if i is None else i)
                     tg = time.perf_counter()
-            if indices == ok:
+            if pause:
+                pause = False
                 yield None, -1
 
     def _realiser(self, sampler: GraspSampler, grasp: Grasp):

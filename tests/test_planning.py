@@ -124,7 +124,8 @@ def test_paths_pass_independent_verification(robot, planner, level, mode):
                 assert plan.produced_by == "rrt" and len(plan.raw_positions) == len(plan.positions)
             else:
                 assert plan.produced_by in ("opt", "rrt+opt", "rrt")
-                assert len(plan.stats["opt_status"]) >= 1
+                stats = plan.stats if plan.then is None else plan.stats["regrasp"]["first"]  # a regrasp: its first plan
+                assert len(stats["opt_status"]) >= 1
     assert found >= 5
 
 
