@@ -271,7 +271,8 @@ class GraspSampler:
         The heuristic sets come first, then batches of ``n_random`` random
         contact sets; within each batch the grasps are yielded in score order
         (see the module docstring). Stops when ``budget`` seconds (default
-        ``options.budget``) have passed or after ``options.max_batches`` batches.
+        ``options.budget``, counted from this call) have passed or after
+        ``options.max_batches`` batches.
 
         Args:
             object_pose: the object's pose (its centre inside the arena).
@@ -282,15 +283,15 @@ class GraspSampler:
                 there too), and the score adds the joint motion between the two
                 configurations.
         """
-        for batch in self.batches(object_pose, q_current, rng, budget, goal_pose):
-            yield from batch
+        return itertools.chain.from_iterable(self.batches(object_pose, q_current, rng, budget, goal_pose))
 
     def batches(
         self, object_pose: Pose, q_current, rng=0, budget: float | None = None, goal_pose: Pose | None = None
     ) -> Iterator[Iterator[Grasp]]:
         """The grasps of :meth:`sample` (same arguments), batch by batch: yields one iterator per batch
         of contact sets, over that batch's feasible grasps in score order (possibly none). Lets a caller
-        interleave several searches, e.g. towards alternative goal poses."""
+        interleave several searches, e.g. towards alternative goal poses. The budget runs from this
+        call; bad arguments raise here."""
         self.check_pose(object_pose)
         if goal_pose is not None:
             self.check_pose(goal_pose)
@@ -299,7 +300,9 @@ class GraspSampler:
         budget = self.options.budget if budget is None else float(budget)
         if not (math.isfinite(budget) and budget > 0):
             raise InvalidInputError(f"budget must be finite and > 0 s, got {budget!r}")
-        deadline = time.perf_counter() + budget
+        return self._batches(object_pose, q0, rng, time.perf_counter() + budget, goal_pose)
+
+    def _batches(self, object_pose: Pose, q0, rng, deadline: float, goal_pose: Pose | None):
         batches = []
         if goal_pose is not None:
             # Rotation from the start to the goal, as an axis in the object frame.
@@ -316,6 +319,8 @@ class GraspSampler:
         if self.options.use_heuristics:
             batches.append(("heuristic", self._heuristics))
         for b in range(self.options.max_batches + 1):
+            if time.perf_counter() > deadline:
+                return
             if b < len(batches):
                 source, sets = batches[b]
             elif b % 2 == 0:
@@ -324,8 +329,6 @@ class GraspSampler:
             else:
                 source, sets = "random", self._random_sets(rng)
             yield self._batch(sets, source, object_pose, q0, deadline, goal_pose)
-            if time.perf_counter() > deadline or b >= self.options.max_batches:
-                return
 
     def _facing_sets(self, rng, poses) -> list:
         """``n_random`` random contact sets, finger ``k``'s contact on a face that faces the finger at
@@ -357,6 +360,8 @@ class GraspSampler:
         return out
 
     def _batch(self, sets, source, pose, q0, deadline, goal_pose=None) -> Iterator[Grasp]:
+        if time.perf_counter() > deadline:  # (a batch is computed when it is first iterated)
+            return
         opts = self.options
         R, p = pose.rotation, pose.position
         S = len(sets)
