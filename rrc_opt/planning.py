@@ -36,7 +36,7 @@ from .model.trifinger import TriFinger
 from .task import ARENA_RADIUS, MAX_HEIGHT, Goal, Pose, State, as_rng, quat_to_matrix
 from .traj import se3
 from .traj.optimize import OptOptions, TrajectoryOptimizer, resample
-from .traj.timing import TimingOptions, Trajectory, time_parametrize
+from .traj.timing import DUPLICATE_TOLERANCE, TimingOptions, Trajectory, time_parametrize
 from .traj.rrt import PoseChecker, RRTOptions, path_length, plan_rrt, shortcut
 
 __all__ = ["Plan", "PlanOptions", "Planner", "plan", "planner_for", "goal_cost_function", "STATUSES", "MODES", "PRODUCERS",
@@ -45,7 +45,8 @@ __all__ = ["Plan", "PlanOptions", "Planner", "plan", "planner_for", "goal_cost_f
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
 
-STATUSES = ("success", "no_feasible_grasp", "budget_exceeded", "goal_not_reached", "start_infeasible")
+STATUSES = ("success", "no_feasible_grasp", "budget_exceeded", "goal_not_reached", "start_infeasible", "at_goal")
+"""``at_goal``: the start already lies within the smallest goal region (``tolerance_min``); nothing to do."""
 MODES = ("opt_first", "rrt_then_opt", "rrt_only")
 PRODUCERS = ("opt", "rrt+opt", "rrt")
 REGRASP = ("auto", "never", "always")
@@ -153,8 +154,8 @@ class Plan:
         raw_positions, raw_quaternions, raw_joints: the shortcut RRT path (empty
             when the optimisation from a straight line succeeded first).
         produced_by: one of :data:`PRODUCERS` (empty on failure).
-        trajectory: the final path timed by TOPPRA (None when timing is off or failed;
-            ``stats["timing_status"]`` says why).
+        trajectory: the final path timed by TOPPRA (None when timing is off or failed, or the path
+            does not move: ``stats["timing_status"]`` says why).
         raw_trajectory: the raw path timed the same way (when ``time_raw``, or when
             the final path is the raw one).
         cost: RRC cost of the path's last pose (of ``then``'s last pose for a regrasp plan).
@@ -337,6 +338,10 @@ class Planner:
         if not self.object_ok(start.position, start.rotation):
             return done(Plan("start_infeasible"))
         cost = goal_cost_function(goal)
+        if cost(start.position, start.orientation) <= options.tolerance_min:
+            P, Q = start.position[None].copy(), start.orientation[None].copy()
+            return done(Plan("at_goal", None, P, Q, state.q[None].copy(), cost=cost(P[0], Q[0]),
+                             tolerance=options.tolerance_min))
         targets = self._goal_targets(goal, start)
         samplers = {}
         sampler = self.sampler(options.grasp)
@@ -478,6 +483,10 @@ class Planner:
         (at most ``_DENSIFY_ROUNDS`` times) and the path is timed again."""
         t = time.perf_counter()
         P, Q, J = plan.positions, plan.quaternions, plan.joints
+        if np.max(np.abs(J - J[0])) <= DUPLICATE_TOLERANCE:  # the start lay inside the goal region
+            stats["timing_status"] = "no_motion"
+            stats["time_timing"] = time.perf_counter() - t
+            return
         for rounds in range(_DENSIFY_ROUNDS + 1):
             res = time_parametrize(J, P, Q, self.robot, options.timing)
             if not res.ok:

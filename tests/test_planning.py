@@ -4,7 +4,7 @@ from scipy.spatial.transform import Rotation
 
 from rrc_opt import CUBE, CUBOID, Goal, InvalidInputError, Pose, State, evaluate_state, sample_goal
 from rrc_opt.grasp.sampler import GraspOptions
-from rrc_opt.planning import PlanOptions, Planner, goal_cost_function
+from rrc_opt.planning import Plan, PlanOptions, Planner, goal_cost_function
 from rrc_opt.task import ARENA_RADIUS, resting_orientation
 from rrc_opt.traj import se3
 from rrc_opt.traj.optimize import OptOptions
@@ -198,6 +198,22 @@ def test_no_grasp_is_a_status(robot, planner):
     opts = PlanOptions(budget=0.3, grasp=GraspOptions(use_heuristics=False, n_random=0, max_batches=1))
     plan = planner.plan(state, goal, opts)
     assert plan.status == "no_feasible_grasp" and not plan.found and plan.grasp is None
+
+
+def test_start_in_the_goal_region_is_a_status_and_a_still_path_is_not_timed(robot, planner):
+    obj = planner.obj
+    pose = Pose([0.01, -0.02, obj.min_height])
+    state = State(robot.default_q, np.zeros(9), pose, obj)
+    plan = planner.plan(state, Goal(Pose([0.01, -0.02 + 0.005, obj.min_height]), 1, obj), PlanOptions())
+    assert plan.status == "at_goal" and not plan.found and plan.grasp is None
+    assert 0.0 < plan.cost <= plan.tolerance == PlanOptions().tolerance_min
+    np.testing.assert_array_equal(plan.positions, [pose.position])
+    # A found path that does not move (its start inside a grown goal region) gets no trajectory.
+    grasp = next(planner.sampler(GraspOptions()).sample(pose, robot.default_q, 0))
+    still = Plan("success", grasp, pose.position[None], pose.orientation[None], grasp.q[None], produced_by="rrt")
+    stats = {}
+    planner._time(still, PlanOptions(), stats)
+    assert stats["timing_status"] == "no_motion" and still.trajectory is None
 
 
 def test_start_infeasible_is_a_status(robot, planner):

@@ -392,6 +392,14 @@ class _Runner:
             self.goal = self.carried(target)
             plan = self.plan()
             self.goal = final_goal
+            if plan.status == "at_goal" or (plan.found and plan.stats.get("timing_status") == "no_motion"):
+                if centring:  # close enough to the preliminary goal: on to the goal itself
+                    self.preliminary = self.o.max_preliminary
+                    continue
+                self.log("the object lies in the goal region; waiting")
+                if self.wait_released(target):
+                    return
+                continue
             if not plan.found or plan.trajectory is None:
                 self.log("no executable plan; waiting")
                 self.hold(self.sim.joint_positions().copy(), 0.5)
