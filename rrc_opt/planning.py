@@ -10,6 +10,10 @@ found is shortcut and returned; when the budget or the grasps run out first,
 the path that came nearest the goal is returned as found when its end lies
 within ``tolerance_max``.
 
+Two point contacts cannot turn the object about the line through them (they exert no torque about it):
+the path of a two-finger grasp turns the object only about axes nearly perpendicular to that line
+(:func:`pinch_turn_check`).
+
 Goal orientation: levels 1-3 ignore it; the object keeps its start orientation
 and the search runs over positions only. Level 4 plans to the goal
 orientation; for the cuboid, whose rotation about the long axis is free, to the
@@ -28,7 +32,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from .errors import InvalidInputError
-from .grasp.grasp import Grasp
+from .grasp.grasp import MAX_PINCH_SPIN, Grasp, pinch_turn_check
 from .grasp.sampler import GraspOptions, GraspSampler
 from .model.collision import CollisionModel
 from .model.objects import ObjectSpec
@@ -40,7 +44,7 @@ from .traj.timing import DUPLICATE_TOLERANCE, TimingOptions, Trajectory, time_pa
 from .traj.rrt import PoseChecker, RRTOptions, path_length, plan_rrt, shortcut
 
 __all__ = ["Plan", "PlanOptions", "Planner", "plan", "planner_for", "goal_cost_function", "STATUSES", "MODES", "PRODUCERS",
-           "REGRASP"]
+           "REGRASP", "MAX_PINCH_SPIN", "pinch_turn_check"]
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
@@ -397,7 +401,8 @@ class Planner:
                 samplers[t_index] = self._pose_sampler(goal, start, target[1])
             sample_pose = samplers[t_index]
             realise = self._realiser(sampler, grasp)
-            checker = PoseChecker(realise, options.rrt.max_joint_step, options.rrt.edge_resolution)
+            checker = PoseChecker(realise, options.rrt.max_joint_step, options.rrt.edge_resolution,
+                                  pinch_turn_check(grasp))
             opt_time = deadline - time.perf_counter() >= options.optimize.max_time
             if options.mode == "opt_first" and opt_time:
                 guess = self._straight_guess(sampler, grasp, start, target, options)
@@ -603,8 +608,9 @@ class Planner:
     def verify_path(self, sampler: GraspSampler, grasp: Grasp, P, Q, J, max_step: float, substeps: int = 4,
                     max_drift: float = 1e-3) -> str:
         """Check a path with Coal: "" when every knot holds the grasp collision-free (floor, arena,
-        fingers) and the linear joint interpolation between knots keeps the contacts within ``max_drift``
-        [m] and collision-free; else the reason."""
+        fingers), the linear joint interpolation between knots keeps the contacts within ``max_drift``
+        [m] and collision-free, and a two-finger grasp turns the object only about axes it can drive
+        (:func:`pinch_turn_check`); else the reason."""
         allowed = sampler.allowed_pairs(grasp.active)
         act = grasp.active
         zmin = sampler.tip_radius - sampler.options.floor_tolerance
@@ -612,6 +618,9 @@ class Planner:
             return "joint step"
         if np.any(J < self.robot.lower - 1e-9) or np.any(J > self.robot.upper + 1e-9):
             return "joint limits"
+        turn_ok = pinch_turn_check(grasp)
+        if turn_ok is not None and not all(turn_ok(Q[i], Q[i + 1]) for i in range(len(Q) - 1)):
+            return "turn about the contact line"
         for i in range(len(P)):
             for t in (np.arange(substeps) / substeps if i + 1 < len(P) else (0.0,)):
                 if t == 0.0:

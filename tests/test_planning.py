@@ -3,8 +3,9 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from rrc_opt import CUBE, CUBOID, Goal, InvalidInputError, Pose, State, evaluate_state, sample_goal
+from rrc_opt.grasp.grasp import Grasp
 from rrc_opt.grasp.sampler import GraspOptions
-from rrc_opt.planning import Plan, PlanOptions, Planner, goal_cost_function
+from rrc_opt.planning import MAX_PINCH_SPIN, Plan, PlanOptions, Planner, goal_cost_function, pinch_turn_check
 from rrc_opt.task import ARENA_RADIUS, resting_orientation
 from rrc_opt.traj import se3
 from rrc_opt.traj.optimize import OptOptions
@@ -95,6 +96,13 @@ def check_path(robot, planner, plan, state, goal, plan_cost, tolerance, substeps
                 # Between nodes the joints are interpolated linearly: a small drift, still no real collision.
                 assert min(dist.values()) > -1e-3
     assert worst_drift < 1e-3
+    if g.n_active == 2:  # two point contacts cannot turn the object about their line
+        a, b = g.points[g.active]
+        line = (b - a) / np.linalg.norm(b - a)
+        R = Rotation.from_quat(Q)
+        for i in range(len(Q) - 1):
+            w = (R[i + 1] * R[i].inv()).as_rotvec()
+            assert abs(w @ R[i].apply(line)) <= MAX_PINCH_SPIN * np.linalg.norm(w) + 1e-9
     return worst_drift
 
 
@@ -214,6 +222,38 @@ def test_start_in_the_goal_region_is_a_status_and_a_still_path_is_not_timed(robo
     stats = {}
     planner._time(still, PlanOptions(), stats)
     assert stats["timing_status"] == "no_motion" and still.trajectory is None
+
+
+def test_pinch_turn_check_against_rotation_vectors():
+    # Independent formulation: the world rotation vector w of R1 R0^T and the line R0 (b - a); the turn is
+    # allowed when |w . line| <= MAX_PINCH_SPIN |w|.
+    rng = np.random.default_rng(3)
+    points = np.array([[0.0325, 0.01, 0.0], [-0.0325, -0.01, 0.0], [0.0, 0.0, 0.0325]])
+    grasp = Grasp(points, -np.sign(points) * (np.abs(points) == 0.0325), [True, True, False], CUBE)
+    ok = pinch_turn_check(grasp)
+    assert pinch_turn_check(Grasp(points, grasp.normals, [True, True, True], CUBE)) is None
+    line = (points[1] - points[0]) / np.linalg.norm(points[1] - points[0])
+    agree = 0
+    for _ in range(500):
+        R0 = Rotation.random(random_state=rng)
+        d = R0.apply(line)
+        if rng.random() < 0.5:  # axes near the boundary too
+            perp = np.cross(d, rng.normal(size=3))
+            perp /= np.linalg.norm(perp)
+            c = rng.uniform(0.0, 0.2)
+            axis = c * d + np.sqrt(1 - c * c) * perp
+        else:
+            axis = rng.normal(size=3)
+            axis /= np.linalg.norm(axis)
+        w = axis * rng.uniform(0.01, 3.0)
+        R1 = Rotation.from_rotvec(w) * R0
+        expected = abs(w @ d) <= MAX_PINCH_SPIN * np.linalg.norm(w)
+        agree += ok(R0.as_quat(), R1.as_quat()) == expected
+    assert agree == 500
+    R0 = Rotation.random(random_state=rng)
+    about_line = Rotation.from_rotvec(0.5 * R0.apply(line)) * R0
+    assert not ok(R0.as_quat(), about_line.as_quat())
+    assert ok(R0.as_quat(), R0.as_quat())
 
 
 def test_start_infeasible_is_a_status(robot, planner):

@@ -11,6 +11,7 @@ the contact: the sphere touches the face.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -18,9 +19,13 @@ import numpy as np
 from .._checks import as_array, positive
 from ..errors import InvalidInputError
 from ..model.objects import ObjectSpec, get_object
-from ..task import Pose
+from ..task import Pose, quat_to_matrix
 
-__all__ = ["Grasp", "contacts_from_fingertips"]
+__all__ = ["Grasp", "contacts_from_fingertips", "pinch_turn_check", "pinch_turn_ok", "MAX_PINCH_SPIN"]
+
+MAX_PINCH_SPIN = 0.1
+"""Largest cosine between a two-finger grasp's contact line and the axis it turns the object about (the turn
+about the line, which the grasp cannot drive, stays within 10 % of the whole turn)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -122,3 +127,32 @@ def contacts_from_fingertips(tips_world, pose: Pose, obj, tip_radius: float, act
     proj, outward = obj.project_to_surface(local)
     act = np.ones(3, bool) if active is None else np.asarray(active, dtype=bool)
     return Grasp(proj, -outward, act, obj, tip_radius, source="fingertips")
+
+
+def pinch_turn_ok(line, q0, q1, max_spin: float = MAX_PINCH_SPIN) -> bool:
+    """Whether the rotation from orientation ``q0`` to ``q1`` (quaternions (4,), x, y, z, w) turns about an axis
+    within ``max_spin`` (cosine) of perpendicular to ``line`` (3,), a unit direction in the object frame, taken
+    with the object at ``q0``. (Along a slerp the axis is fixed in the world and in the object alike, so the test
+    holds for the whole slerp.)"""
+    x0, y0, z0, w0 = (float(v) for v in q0)
+    x1, y1, z1, w1 = (float(v) for v in q1)
+    # vector part of q1 * conj(q0): the world-frame rotation axis times sin(angle / 2)
+    rx = -w1 * x0 + x1 * w0 - y1 * z0 + z1 * y0
+    ry = -w1 * y0 + y1 * w0 - z1 * x0 + x1 * z0
+    rz = -w1 * z0 + z1 * w0 - x1 * y0 + y1 * x0
+    s = math.sqrt(rx * rx + ry * ry + rz * rz)
+    if s < 1e-12:
+        return True
+    d = quat_to_matrix(np.array([x0, y0, z0, w0])) @ np.asarray(line, dtype=float)
+    return abs(rx * d[0] + ry * d[1] + rz * d[2]) <= max_spin * s
+
+
+def pinch_turn_check(grasp: Grasp, max_spin: float = MAX_PINCH_SPIN):
+    """For a two-finger grasp, ``ok(q0, q1) -> bool`` (:func:`pinch_turn_ok` about its contact line): two point
+    contacts exert no torque about the line through them, so they cannot turn the object about it. None for
+    other grasps."""
+    if grasp.n_active != 2:
+        return None
+    a, b = grasp.points[grasp.active]
+    line = (b - a) / np.linalg.norm(b - a)
+    return lambda q0, q1: pinch_turn_ok(line, q0, q1, max_spin)

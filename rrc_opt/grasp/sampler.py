@@ -34,7 +34,7 @@ from ..model.objects import get_object
 from ..model.trifinger import FINGER_NAMES, TriFinger
 from ..task import ARENA_RADIUS, Pose, as_rng
 from .forces import is_force_closure
-from .grasp import Grasp
+from .grasp import Grasp, pinch_turn_ok
 
 __all__ = ["GraspSampler", "GraspOptions", "heuristic_contacts", "axis_contacts", "pinch_holds"]
 
@@ -53,7 +53,9 @@ class GraspOptions:
         edge_margin: distance [m] of random contacts from the face edges; None
             picks 0.3 x the smallest face half-width, at most 8 mm.
         use_heuristics: yield the predefined contact sets first.
-        allow_partial: also yield two-finger grasps whose contacts pinch the object (:func:`pinch_holds`).
+        allow_partial: also yield two-finger grasps whose contacts pinch the object (:func:`pinch_holds`)
+            and, given a goal pose, can turn it there along the shortest rotation
+            (:func:`~rrc_opt.grasp.grasp.pinch_turn_ok`).
         pinch_offset: largest distance [m] of a two-finger grasp's contact line from the object's
             centre; None picks 0.15 x the smallest half-size (cube 4.9 mm, cuboid 1.5 mm).
         partial_penalty: score added per inactive finger [rad].
@@ -401,8 +403,12 @@ class GraspSampler:
                             continue
                         a, b = sorted(perm[k] for k in keep)
                         if (s, a, b) not in pinch:
-                            pinch[s, a, b] = pinch_holds(pts[a], inward[a], pts[b], inward[b], self.obj.friction,
-                                                         self.pinch_offset)
+                            holds = pinch_holds(pts[a], inward[a], pts[b], inward[b], self.obj.friction,
+                                                self.pinch_offset)
+                            if holds and goal_pose is not None:  # it must turn the object to the goal, too
+                                line = (pts[b] - pts[a]) / np.linalg.norm(pts[b] - pts[a])
+                                holds = pinch_turn_ok(line, pose.orientation, goal_pose.orientation)
+                            pinch[s, a, b] = holds
                         if not pinch[s, a, b]:
                             continue
                         q = q0.copy()

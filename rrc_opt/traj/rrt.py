@@ -81,12 +81,16 @@ class PoseChecker:
         realise: ``realise(position (3,), quaternion (4,), seed q (9,)) -> q (9,) or None``.
         max_joint_step: largest joint change [rad] allowed from the seed.
         edge_resolution: largest pose distance between checked poses on an edge.
+        motion_ok: optional ``motion_ok(quaternion (4,), quaternion (4,)) -> bool``, whether the grasp
+            can turn the object from the first orientation to the second (checked for every step of an edge).
     """
 
-    def __init__(self, realise: Callable, max_joint_step: float, edge_resolution: float):
+    def __init__(self, realise: Callable, max_joint_step: float, edge_resolution: float,
+                 motion_ok: Callable | None = None):
         self._realise = realise
         self.max_joint_step = max_joint_step
         self.edge_resolution = edge_resolution
+        self._motion_ok = motion_ok
         self.checks = 0
 
     def pose(self, p, q, seed) -> np.ndarray | None:
@@ -108,6 +112,8 @@ class PoseChecker:
         P, Q = se3.interpolate(p0, q0, p1, q1, np.arange(1, m + 1) / m)
         J = np.empty((m, 9))
         seed = j0
+        if self._motion_ok is not None and not self._motion_ok(q0, q1):  # (the whole slerp turns about one axis)
+            return None
         for i in range(m):
             j = self.pose(P[i], Q[i], seed)
             if j is None:
