@@ -460,7 +460,8 @@ class Planner:
                 continue
             sub = dataclasses.replace(options, regrasp="never", seed=options.seed + 101 * (i + 1))
             first = self.plan(state, Goal(lifted, 3, self.obj), dataclasses.replace(sub, budget=0.3 * share))
-            if not first.found or first.tolerance >= options.tolerance_max:
+            if (not first.found or first.tolerance >= options.tolerance_max
+                    or (options.timing is not None and first.trajectory is None)):
                 continue
             end, q_end = first.positions[-1], first.quaternions[-1]
             low = -float(np.min((self.obj.corners @ quat_to_matrix(q_end).T)[:, 2]))
