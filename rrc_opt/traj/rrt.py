@@ -82,7 +82,8 @@ class PoseChecker:
         max_joint_step: largest joint change [rad] allowed from the seed.
         edge_resolution: largest pose distance between checked poses on an edge.
         motion_ok: optional ``motion_ok(quaternion (4,), quaternion (4,)) -> bool``, whether the grasp
-            can turn the object from the first orientation to the second (checked for every step of an edge).
+            can turn the object from the first orientation to the second along their slerp (checked once
+            per edge, between its end orientations).
     """
 
     def __init__(self, realise: Callable, max_joint_step: float, edge_resolution: float,
