@@ -8,7 +8,12 @@ tried, geometrically from ``tolerance_min`` to ``tolerance_max`` (in RRC cost
 units) over ``max_attempts`` grasps, as in the RRC 2020 system. The first path
 found is shortcut and returned; when the budget or the grasps run out first,
 the path that came nearest the goal is returned as found when its end lies
-within ``tolerance_max``.
+within ``tolerance_max`` (or, earlier, within the goal region of the next attempt).
+
+Grasps that hold the object at the goal too are tried first. When none turns up
+early (``PlanOptions.regrasp_after``), a regrasp is planned: the object is carried
+to a via pose on the floor part of the way to the goal, set down, and a second
+plan with another grasp goes on from there (:attr:`Plan.then`).
 
 Two point contacts cannot turn the object about the line through them (they exert no torque about it):
 the path of a two-finger grasp turns the object only about axes nearly perpendicular to that line
@@ -17,7 +22,8 @@ the path of a two-finger grasp turns the object only about axes nearly perpendic
 Goal orientation: levels 1-3 ignore it; the object keeps its start orientation
 and the search runs over positions only. Level 4 plans to the goal
 orientation; for the cuboid, whose rotation about the long axis is free, to the
-goal orientation turned about its long axis to be nearest the start.
+goal orientation turned about its long axis, in steps of ``SPIN_STEP``: each grasp
+to a turn it holds the object at, the turn nearest the start first.
 """
 
 from __future__ import annotations
