@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from rrc_opt import CUBE, CUBOID, Goal, InvalidInputError, Pose, State, TriFinger, sample_goal, sample_initial_pose
+from rrc_opt import CUBE, CUBOID, InvalidInputError, Pose, State, sample_goal, sample_initial_pose
 from rrc_opt.control import ControlOptions, EpisodeOptions, GraspController, plan_and_execute
 from rrc_opt.control.controller import GRAVITY
 from rrc_opt.grasp.sampler import GraspSampler
