@@ -74,6 +74,31 @@ def test_in_collision_agrees_with_distances(robot, cm, rng):
     assert 0 < n_coll < 400
 
 
+def test_deep_penetration_found_whatever_the_last_query(robot):
+    """A finger's lower link through the cube (2.7 cm deep) is in collision also after other queries: GJK
+    does not start from a stale separating direction (with that start it found no collision here)."""
+    cm = CollisionModel(robot, "cube")
+    pose = Pose([0.12464432815562974, -0.03260296656907002, 0.0325],
+                [0.6816226908464054, -0.18812364902719061, 0.18812364902719067, -0.6816226908464055])
+    q = np.array([0.0, 0.9, -1.7, 0.6031237397705613, 0.8614753413329312, -1.101034690365064,
+                  0.7094340062684061, 0.14939621933822034, -1.0403235230603056])
+    allowed = CollisionModel.tip_contacts([1, 2]) | CollisionModel.tips_on_floor([1, 2])
+    d = cm.distances(q, pose, allowed=allowed)
+    assert d[("lower_120", "object")] < -0.02
+    q_before = np.array([0.27104105449554255, 0.9282036893282624, -1.9230497748061426, 0.32660612689303553,
+                         0.7241575936327295, -1.0349761533240494, 0.4065485512067854, 0.08664354687670642,
+                         -1.088091026034649])
+    pose_before = Pose([0.1354612398493459, -0.0283097841189432, 0.03960745418079843], pose.orientation)
+    cm.in_collision(q_before, pose_before, allowed=allowed)  # (one of many queries that misled GJK's start)
+    assert cm.in_collision(q, pose, allowed=allowed)
+    assert ("lower_120", "object") in cm.colliding_pairs(q, pose, allowed=allowed)
+    rng = np.random.default_rng(0)
+    for _ in range(300):  # queries near it, then it again
+        cm.in_collision(q + rng.normal(0.0, 0.3, 9), Pose(pose.position + rng.normal(0.0, 0.02, 3), pose.orientation),
+                        allowed=allowed)
+        assert cm.in_collision(q, pose, allowed=allowed)
+
+
 def test_tip_contact_allowed(robot, cm):
     # Put fingertip 0's sphere against the cube's +x face from outside: the tip touches, nothing else.
     q = robot.default_q

@@ -23,6 +23,7 @@ from __future__ import annotations
 import bisect
 import logging
 import math
+import warnings
 from dataclasses import dataclass
 from typing import Iterable
 
@@ -351,6 +352,13 @@ class CollisionModel:
         gd = self._gdata.get(key)
         if gd is None:
             gd = pin.GeometryData(self.geom_model)
+            # GJK started from the last query's separating direction (on by default) can miss a deep
+            # penetration: the lower link of a finger reaching through the cube came out collision-free
+            # after other queries, and in collision on fresh data. Start every query afresh.
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", DeprecationWarning)
+                for req in gd.collisionRequests:
+                    req.enable_cached_gjk_guess = False
             for k, (a, b) in enumerate(self.pairs):
                 skip = frozenset((a, b)) in allowed or (not with_object and "object" in (a, b))
                 if skip:
