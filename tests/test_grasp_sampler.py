@@ -2,9 +2,10 @@ import itertools
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
-from rrc_opt import CUBE, CUBOID, InvalidInputError, Pose, sample_initial_pose
-from rrc_opt.grasp.grasp import Grasp, contacts_from_fingertips
+from rrc_opt import CUBE, CUBOID, InvalidInputError, Pose, sample_goal, sample_initial_pose
+from rrc_opt.grasp.grasp import Grasp, contacts_from_fingertips, pinch_turn_ok
 from rrc_opt.grasp.sampler import GraspOptions, GraspSampler, axis_contacts, heuristic_contacts, pinch_holds
 from rrc_opt.task import ARENA_RADIUS
 
@@ -100,6 +101,58 @@ def test_sampled_grasps_pass_independent_checks(robot, sampler):
     assert found / total >= 0.9
     assert partial > 0  # the two-finger grasps are exercised (and re-verified) too
     assert len(faces_up) == (6 if obj is CUBE else 4)
+
+
+def test_reachable_pool_and_sets_agree_with_per_point_checks(robot, sampler):
+    """The pool's reach flags equal per-point IK at the start and the goal (closed-form IK succeeds or not
+    whatever the seed) with the tip above the floor; its pinch flags equal pinch_holds and pinch_turn_ok;
+    its sets give each finger a contact it reaches, or pinch with a pinchable antipodal pair."""
+    rng = np.random.default_rng(5)
+    obj = sampler.obj
+    zmin = sampler.tip_radius - sampler.options.floor_tolerance
+    n_pinch_sets = n_verified = 0
+    for case in range(3):
+        start = sample_initial_pose(obj, rng)
+        goal = sample_goal(4, obj, rng).pose
+        if case == 2:  # lifted and turned about the vertical: every horizontal line through the centre may pinch
+            turn = Rotation.from_rotvec([0.0, 0.0, 0.5]) * Rotation.from_quat(start.orientation)
+            goal = Pose(start.position + [0.0, 0.0, 0.03], turn.as_quat())
+        pts, outward, reached, pinch = sampler._reachable_pool(rng, (start, goal), robot.default_q)
+        assert pts.shape == (2 * sampler.options.n_pool, 3)
+        m = len(pts) // 2
+        np.testing.assert_allclose(pts[m:], -pts[:m])
+        for j in range(len(pts)):
+            for k in range(3):
+                ok = True
+                for pose in (start, goal):
+                    tip = pose.rotation @ (pts[j] + outward[j] * sampler.tip_radius) + pose.position
+                    ok &= bool(robot.ik_finger(k, tip).success) and tip[2] >= zmin
+                assert reached[j, k] == ok, (j, k)
+            expect = pinch_holds(pts[j], -outward[j], -pts[j], outward[j], obj.friction) and pinch_turn_ok(
+                pts[j] / np.linalg.norm(pts[j]), start.orientation, goal.orientation)
+            assert pinch[j] == expect, j
+        index = {tuple(np.round(p, 12)): j for j, p in enumerate(pts)}
+        for P, N in sampler._reachable_sets(rng, (pts, outward, reached, pinch)):
+            idx = [index[tuple(np.round(p, 12))] for p in P]
+            np.testing.assert_allclose(N, -outward[idx])
+            own = [bool(reached[idx[k], k]) for k in range(3)]
+            pinches = [(a, b) for a in range(3) for b in range(a + 1, 3)
+                       if own[a] and own[b] and abs(idx[a] - idx[b]) == m and pinch[idx[a]] and pinch[idx[b]]]
+            assert all(own) or pinches, (own, idx)
+            n_pinch_sets += bool(pinches)
+        # Grasps from this source hold the object at both poses (independent checks).
+        checked = 0
+        for g in sampler.sample(start, robot.default_q, rng, budget=2.0, goal_pose=goal):
+            if g.source != "reachable":
+                continue
+            verify_grasp_at(robot, sampler.collision, g, g.q, start)
+            verify_grasp_at(robot, sampler.collision, g, sampler.realise(g, goal, g.q), goal)
+            checked += 1
+            if checked == 3:
+                break
+        n_verified += checked
+    print(f"{obj.name}: {n_pinch_sets} pinch sets, {n_verified} grasps of the pool's sets verified")
+    assert n_pinch_sets > 0 and n_verified > 0  # both kinds of set, and the grasps, are exercised
 
 
 def test_scores_ordered_within_heuristic_batch(robot, sampler):

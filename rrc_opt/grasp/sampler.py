@@ -1,10 +1,12 @@
 """Grasp sampling: candidate contacts, finger assignment, feasibility and force closure.
 
 Candidates come from (a) predefined heuristic contact sets of each object,
-(b) random contact points on the object's faces, away from the edges, and,
-when the grasp must also hold at a goal pose, (c) contacts on the axis of the
-rotation from the start to the goal and on the line that is horizontal at both
-poses (:func:`axis_contacts`), tried first. Every
+(b) random contact points on the object's faces, away from the edges, (c) sets
+drawn from a pool of random contacts, each finger's from those it reaches at
+the start pose (and the goal pose, when given), and, when the grasp must also
+hold at a goal pose, (d) contacts on the axis of the rotation from the start to
+the goal and on the line that is horizontal at both poses
+(:func:`axis_contacts`), tried first. Every
 assignment of fingers to contacts is considered; each is realised by
 closed-form IK seeded from the current configuration, then ranked by its score
 
@@ -27,6 +29,7 @@ from typing import Iterator
 
 import numpy as np
 import pinocchio as pin
+from scipy.spatial.transform import Rotation
 
 from ..errors import InvalidInputError
 from ..model.collision import CollisionModel
@@ -34,7 +37,7 @@ from ..model.objects import get_object
 from ..model.trifinger import FINGER_NAMES, TriFinger
 from ..task import ARENA_RADIUS, Pose, as_rng
 from .forces import is_force_closure
-from .grasp import Grasp, pinch_turn_ok
+from .grasp import MAX_PINCH_SPIN, Grasp, pinch_turn_ok
 
 __all__ = ["GraspSampler", "GraspOptions", "heuristic_contacts", "axis_contacts", "pinch_holds"]
 
@@ -64,6 +67,8 @@ class GraspOptions:
         require_force_closure: reject full grasps that are not in force closure.
         budget: default time budget [s] of one :meth:`GraspSampler.sample` call.
         max_batches: random batches per call at most.
+        n_pool: contact points (and as many antipodes) in the pool of contacts each finger reaches at
+            every pose (see :meth:`GraspSampler.sample`); 0 switches that source off.
     """
 
     n_random: int = 24
@@ -76,10 +81,13 @@ class GraspOptions:
     require_force_closure: bool = True
     budget: float = 1.0
     max_batches: int = 50
+    n_pool: int = 128
 
     def __post_init__(self):
-        if int(self.n_random) != self.n_random or self.n_random < 0:
-            raise InvalidInputError(f"n_random must be an integer >= 0, got {self.n_random!r}")
+        for name in ("n_random", "n_pool"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or int(v) != v or v < 0:
+                raise InvalidInputError(f"{name} must be an integer >= 0, got {v!r}")
         for name in ("edge_margin", "pinch_offset"):
             v = getattr(self, name)
             if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
@@ -320,17 +328,81 @@ class GraspSampler:
                 batches.append(("axis", sets))
         if self.options.use_heuristics:
             batches.append(("heuristic", self._heuristics))
+        poses = (object_pose,) if goal_pose is None else (object_pose, goal_pose)
+        cycle = ("reachable", "reachable", "facing") if self.options.n_pool > 0 else ("facing", "random")
+        pool = None
         for b in range(self.options.max_batches + 1):
             if time.perf_counter() > deadline:
                 return
             if b < len(batches):
                 source, sets = batches[b]
-            elif b % 2 == 0:
-                poses = (object_pose,) if goal_pose is None else (object_pose, goal_pose)
-                source, sets = "facing", self._facing_sets(rng, poses)
             else:
-                source, sets = "random", self._random_sets(rng)
+                source = cycle[(b - len(batches)) % len(cycle)]
+                if source == "facing":
+                    sets = self._facing_sets(rng, poses)
+                elif source == "reachable":
+                    if pool is None:  # (its own stream: the other sources draw as they would without it)
+                        pool_rng = np.random.Generator(rng.bit_generator.jumped())
+                        pool = self._reachable_pool(pool_rng, poses, q0)
+                    sets = self._reachable_sets(pool_rng, pool)
+                else:
+                    sets = self._random_sets(rng)
             yield self._batch(sets, source, object_pose, q0, deadline, goal_pose)
+
+    def _reachable_pool(self, rng, poses, q0):
+        """``n_pool`` random contact points and their antipodes through the centre (object frame), with
+        which fingers reach each of them at every pose in ``poses`` (IK within the joint limits, seeded
+        from ``q0`` and then from the previous pose's solution; tip above the floor):
+        Also whether each point and its antipode can pinch the object (:func:`pinch_holds`) and turn it from
+        the first pose to the last (:func:`~rrc_opt.grasp.grasp.pinch_turn_ok`):
+        (points (2 n_pool, 3), outward normals (2 n_pool, 3), reached (2 n_pool, 3) bool, pinch (2 n_pool,) bool)."""
+        pts, outward, _ = self.obj.sample_surface(self.options.n_pool, rng, self.edge_margin)
+        pts, outward = np.concatenate([pts, -pts]), np.concatenate([outward, -outward])
+        tips = pts + outward * self.tip_radius
+        zmin = self.tip_radius - self.options.floor_tolerance
+        reached = np.ones((len(pts), 3), dtype=bool)
+        for k in range(3):
+            seed = q0[3 * k : 3 * k + 3]
+            for pose in poses:
+                world = tips @ pose.rotation.T + pose.position
+                seed, ok, _ = self.robot.ik_finger_batch(k, world, seed)
+                reached[:, k] &= ok & (world[:, 2] >= zmin)
+        u = pts / np.linalg.norm(pts, axis=1, keepdims=True)  # the pinch line's direction
+        pinch = np.einsum("ij,ij->i", u, outward) >= 1.0 / math.sqrt(1.0 + self.obj.friction**2)
+        R0, R1 = poses[0].rotation, poses[-1].rotation
+        r = Rotation.from_matrix(R0.T @ R1).as_rotvec()  # the turn's axis (object frame) times its angle
+        if np.linalg.norm(r) > 1e-9:
+            pinch &= np.abs(u @ (r / np.linalg.norm(r))) <= MAX_PINCH_SPIN
+        return pts, outward, reached, pinch
+
+    def _reachable_sets(self, rng, pool) -> list:
+        """``n_random`` contact sets from a :meth:`_reachable_pool`, contact ``k`` one that finger ``k``
+        reaches. In every other set (and in all when a finger reaches none) two fingers hold a point and
+        its antipode (a centred pinch); the third contact is then any pool point when its finger reaches
+        none."""
+        pts, outward, reached, pinch = pool
+        n = len(pts)
+        anti = (np.arange(n) + n // 2) % n
+        lists = [np.flatnonzero(reached[:, k]) for k in range(3)]
+        pairs = [(a, b, np.flatnonzero(reached[:, a] & reached[anti, b] & pinch)) for a in range(3) for b in range(3) if a != b]
+        pairs = [p for p in pairs if len(p[2])]
+        out = []
+        for i in range(self.options.n_random):
+            full = all(len(c) for c in lists)
+            if (i % 2 or not full) and pairs:
+                a, b, both = pairs[int(rng.integers(len(pairs)))]
+                idx = [-1, -1, -1]
+                idx[a] = int(rng.choice(both))
+                idx[b] = int(anti[idx[a]])
+                c = 3 - a - b
+                idx[c] = int(rng.choice(lists[c] if len(lists[c]) else n))
+            elif full:
+                idx = [int(rng.choice(c)) for c in lists]
+            else:
+                break
+            if len(set(idx)) == 3:
+                out.append((pts[idx], -outward[idx]))
+        return out
 
     def _facing_sets(self, rng, poses) -> list:
         """``n_random`` random contact sets, finger ``k``'s contact on a face that faces the finger at
