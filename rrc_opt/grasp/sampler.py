@@ -278,8 +278,12 @@ class GraspSampler:
     ) -> Iterator[Grasp]:
         """Yield feasible grasps of the object at ``object_pose``.
 
-        The heuristic sets come first, then batches of ``n_random`` random
-        contact sets; within each batch the grasps are yielded in score order
+        The axis sets (given a goal pose) and the heuristic sets come first, then
+        batches of ``n_random`` contact sets: two drawn from the pool of contacts
+        each finger reaches at the start and the goal (``n_pool`` points, drawn
+        once per call) for every one whose faces face the fingers (with
+        ``n_pool = 0``: facing and uniformly random sets in turn); within each
+        batch the grasps are yielded in score order
         (see the module docstring). Stops when ``budget`` seconds (default
         ``options.budget``, counted from this call) have passed or after
         ``options.max_batches`` batches.
