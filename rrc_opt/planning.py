@@ -76,7 +76,7 @@ class PlanOptions:
         tolerance_min, tolerance_max: goal-region size for the first and the last attempt [RRC cost].
         seed: seed of the loop's random generator (same seed, same plan, budgets permitting).
         rrt: :class:`~rrc_opt.traj.rrt.RRTOptions` (its ``budget`` caps each search).
-        grasp: :class:`~rrc_opt.grasp.GraspOptions`.
+        grasp: :class:`~rrc_opt.grasp.sampler.GraspOptions`.
         mode: ``"opt_first"`` (for each grasp, optimise a straight-line guess first;
             RRT + optimisation when that fails), ``"rrt_then_opt"`` (RRT, shortcut,
             optimise) or ``"rrt_only"`` (RRT and shortcut).
