@@ -354,12 +354,16 @@ class GraspSampler:
             yield self._batch(sets, source, object_pose, q0, deadline, goal_pose)
 
     def _reachable_pool(self, rng, poses, q0):
-        """``n_pool`` random contact points and their antipodes through the centre (object frame), with
-        which fingers reach each of them at every pose in ``poses`` (IK within the joint limits, seeded
-        from ``q0`` and then from the previous pose's solution; tip above the floor):
-        Also whether each point and its antipode can pinch the object (:func:`pinch_holds`) and turn it from
-        the first pose to the last (:func:`~rrc_opt.grasp.grasp.pinch_turn_ok`):
-        (points (2 n_pool, 3), outward normals (2 n_pool, 3), reached (2 n_pool, 3) bool, pinch (2 n_pool,) bool)."""
+        """``n_pool`` random contact points and their antipodes through the centre (object frame), which
+        fingers reach each of them at every pose in ``poses`` (IK within the joint limits, seeded from
+        ``q0`` and then from the previous pose's solution; tip above the floor), and whether each point
+        and its antipode can pinch the object (:func:`pinch_holds`) and turn it from the first pose to the
+        last (:func:`~rrc_opt.grasp.grasp.pinch_turn_ok`).
+
+        Returns:
+            (points (2 n_pool, 3) [m], outward normals (2 n_pool, 3), reached (2 n_pool, 3) bool,
+            pinch (2 n_pool,) bool); row ``j + n_pool`` is the antipode of row ``j``.
+        """
         pts, outward, _ = self.obj.sample_surface(self.options.n_pool, rng, self.edge_margin)
         pts, outward = np.concatenate([pts, -pts]), np.concatenate([outward, -outward])
         tips = pts + outward * self.tip_radius
@@ -388,7 +392,8 @@ class GraspSampler:
         n = len(pts)
         anti = (np.arange(n) + n // 2) % n
         lists = [np.flatnonzero(reached[:, k]) for k in range(3)]
-        pairs = [(a, b, np.flatnonzero(reached[:, a] & reached[anti, b] & pinch)) for a in range(3) for b in range(3) if a != b]
+        pairs = [(a, b, np.flatnonzero(reached[:, a] & reached[anti, b] & pinch))
+                 for a in range(3) for b in range(3) if a != b]
         pairs = [p for p in pairs if len(p[2])]
         out = []
         for i in range(self.options.n_random):
