@@ -9,7 +9,7 @@ from scipy.spatial.transform import Rotation
 
 from rrc_opt import CUBE, CUBOID, InvalidInputError, Pose, State, sample_goal, sample_initial_pose
 from rrc_opt.control import ControlOptions, EpisodeOptions, GraspController, plan_and_execute
-from rrc_opt.control.controller import GRAVITY
+from rrc_opt.control.controller import GRAVITY, ObjectReference, rotation_error
 from rrc_opt.grasp.sampler import GraspSampler
 from rrc_opt.model.collision import CollisionModel
 from rrc_opt.model.mujoco_scene import build_scene
@@ -95,6 +95,136 @@ def test_tip_forces_give_the_object_its_wrench_in_the_world_frame(robot, obj):
     assert checked >= 10
 
 
+def test_rotation_error_is_the_log_map_of_r_ref_r_transposed():
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        q_ref, q = Rotation.random(2, random_state=rng).as_quat()
+        R_ref, R = Rotation.from_quat(q_ref).as_matrix(), Rotation.from_quat(q).as_matrix()
+        expected = Rotation.from_matrix(R_ref @ R.T).as_rotvec()
+        np.testing.assert_allclose(rotation_error(q_ref, q), expected, atol=1e-9)
+        np.testing.assert_allclose(rotation_error(q_ref, -q), expected, atol=1e-9)  # either sign of q
+    np.testing.assert_allclose(rotation_error([0, 0, 0, 1.0], [0, 0, 0, 1.0]), 0.0)
+    small = Rotation.from_rotvec([1e-9, -2e-9, 3e-9])
+    np.testing.assert_allclose(rotation_error(small.as_quat(), [0, 0, 0, 1.0]), [1e-9, -2e-9, 3e-9], atol=1e-15)
+
+
+_GAINS = dict(kp_pos=30.0, kd_pos=0.7, kp_rot=0.03, kd_rot=0.001)
+
+
+def _random_reference(rng, pose):
+    """A reference near ``pose`` (a few mm and degrees off) with random velocities, and a measured velocity."""
+    turn = Rotation.from_rotvec(rng.normal(scale=0.05, size=3))
+    ref = ObjectReference(Pose(pose.position + rng.normal(scale=0.004, size=3),
+                               (turn * Rotation.from_quat(pose.orientation)).as_quat()),
+                          rng.normal(scale=0.05, size=6), rng.normal(size=3))
+    return ref, rng.normal(scale=0.05, size=6)
+
+
+def test_feedback_wrench_is_the_pd_law(robot):
+    rng = np.random.default_rng(1)
+    ctrl = GraspController(robot, CUBE.mass, CUBE.friction, ControlOptions(**_GAINS))
+    g = _GAINS
+    for _ in range(20):
+        pose = Pose(rng.normal(scale=0.05, size=3), Rotation.random(random_state=rng).as_quat())
+        ref, v = _random_reference(rng, pose)
+        w_ff, w_fb = ctrl.wrench(pose, None, v, ref)
+        R_err = ref.pose.rotation @ pose.rotation.T
+        np.testing.assert_allclose(w_ff, np.r_[CUBE.mass * (ref.acceleration - GRAVITY), 0, 0, 0])
+        np.testing.assert_allclose(w_fb[:3], g["kp_pos"] * (ref.pose.position - pose.position)
+                                   + g["kd_pos"] * (ref.velocity[:3] - v[:3]), atol=1e-12)
+        np.testing.assert_allclose(w_fb[3:], g["kp_rot"] * Rotation.from_matrix(R_err).as_rotvec()
+                                   + g["kd_rot"] * (ref.velocity[3:] - v[3:]), atol=1e-12)
+    # No reference: the feed-forward wrench alone, with the given acceleration.
+    w_ff, w_fb = ctrl.wrench(pose, [0.0, 1.0, 0.0])
+    np.testing.assert_allclose(w_ff, np.r_[CUBE.mass * (np.array([0, 1.0, 0]) - GRAVITY), 0, 0, 0])
+    assert not w_fb.any()
+
+
+def _three_finger_grasps(robot, obj, rng, n):
+    sampler = GraspSampler(robot, obj)
+    for _ in range(n):
+        pose = Pose([0.0, 0.0, 0.06], Rotation.random(random_state=rng).as_quat())
+        grasp = next((g for g in sampler.sample(pose, robot.default_q, rng, budget=1.0) if g.n_active == 3), None)
+        if grasp is not None:
+            yield pose, grasp
+
+
+def _check_applied(f, grasp, pose, wrench, obj, f_min):
+    """f applies ``wrench`` (world frame, torque about the centre), each force in its pyramid."""
+    R = pose.rotation
+    np.testing.assert_allclose(f.sum(axis=0), wrench[:3], atol=1e-6)
+    np.testing.assert_allclose(np.cross(grasp.points @ R.T, f).sum(axis=0), wrench[3:], atol=1e-7)
+    n = grasp.normals @ R.T
+    fn = np.sum(f * n, axis=1)
+    ft = np.linalg.norm(f - fn[:, None] * n, axis=1)
+    assert np.all(fn >= f_min - 1e-6)
+    assert np.all(ft <= obj.friction * fn + 1e-6)
+
+
+@pytest.mark.parametrize("obj", [CUBE, CUBOID])
+def test_tip_forces_apply_the_feedback_wrench(robot, obj):
+    """With the feedback on, the forces apply m (a - g) plus the PD wrench (force and torque), inside the
+    friction cones; when the full wrench cannot be given, a stated share of the feedback is."""
+    rng = np.random.default_rng(4)
+    ctrl = GraspController(robot, obj.mass, obj.friction, ControlOptions(max_tip_force=1e3, **_GAINS))
+    full = 0
+    for pose, grasp in _three_finger_grasps(robot, obj, rng, 20):
+        ref, v = _random_reference(rng, pose)
+        f = ctrl.tip_forces(grasp, pose, None, v, ref)
+        if not np.any(f):
+            continue
+        w_ff, w_fb = ctrl.wrench(pose, None, v, ref)
+        assert ctrl.feedback_scale in (1.0, 0.5, 0.25, 0.0)
+        _check_applied(f, grasp, pose, w_ff + ctrl.feedback_scale * w_fb, obj, ctrl.options.min_normal_force)
+        assert np.linalg.norm(w_fb[3:]) > 0.0
+        full += ctrl.feedback_scale == 1.0
+    assert full >= 5
+
+
+def test_infeasible_feedback_falls_back_to_the_feed_forward_wrench(robot):
+    rng = np.random.default_rng(5)
+    ctrl = GraspController(robot, CUBE.mass, CUBE.friction, ControlOptions(max_tip_force=1e3, kp_rot=1e3))
+    ff_only = GraspController(robot, CUBE.mass, CUBE.friction, ControlOptions(max_tip_force=1e3))
+    checked = 0
+    for pose, grasp in _three_finger_grasps(robot, CUBE, rng, 10):
+        ref = ObjectReference(Pose(pose.position, (Rotation.from_rotvec([0.3, 0.0, 0.0])
+                                                   * Rotation.from_quat(pose.orientation)).as_quat()))
+        f = ctrl.tip_forces(grasp, pose, None, np.zeros(6), ref)  # 300 N m asked for: never feasible
+        f0 = ff_only.tip_forces(grasp, pose)
+        if not np.any(f0):
+            continue
+        checked += 1
+        assert ctrl.feedback_scale == 0.0
+        np.testing.assert_allclose(f, f0, atol=1e-6)
+    assert checked >= 3
+
+
+def test_zero_gains_give_the_feed_forward_forces_and_torques(robot):
+    """With the gains at zero, a reference and a velocity change nothing: one distribution of the same
+    wrench, the same forces and torques as without them (to rounding: ProxSuite itself repeats a solve
+    only to ~1e-15 N)."""
+    rng = np.random.default_rng(6)
+    for pose, grasp in _three_finger_grasps(robot, CUBE, rng, 5):
+        a = rng.normal(size=3)
+        ref, v = _random_reference(rng, pose)
+        ref = ObjectReference(ref.pose, ref.velocity, a)
+        old = GraspController(robot, CUBE.mass, CUBE.friction)
+        new = GraspController(robot, CUBE.mass, CUBE.friction)
+        wrenches = []
+        solve = new.distributor.solve
+        new.distributor.solve = lambda p, n, w, active=None: wrenches.append(w) or solve(p, n, w, active=active)
+        q = grasp.q + rng.normal(scale=0.01, size=9)
+        dq = rng.normal(scale=0.1, size=9)
+        t_old = old.torques(q, dq, grasp.q, grasp=grasp, object_pose=pose, object_acceleration=a)
+        t_new = new.torques(q, dq, grasp.q, grasp=grasp, object_pose=pose, object_velocity=v, reference=ref)
+        assert len(wrenches) == 1
+        R = pose.rotation
+        np.testing.assert_array_equal(wrenches[0], np.r_[R.T @ (CUBE.mass * (a - GRAVITY)), 0.0, 0.0, 0.0])
+        np.testing.assert_allclose(t_new, t_old, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(new.last_forces, old.last_forces, rtol=0, atol=1e-12)
+        assert new.feedback_scale == 0.0
+
+
 def test_tip_forces_are_capped(robot):
     sampler = GraspSampler(robot, "cube")
     pose = Pose([0.0, 0.0, 0.06])
@@ -106,7 +236,8 @@ def test_tip_forces_are_capped(robot):
 
 def test_control_options_and_inputs_are_checked(robot):
     for bad in (dict(kp=-1.0), dict(kd=float("nan")), dict(min_normal_force=-0.1), dict(friction=0.0),
-                dict(max_tip_force=float("inf"))):
+                dict(max_tip_force=float("inf")), dict(kp_pos=-1.0), dict(kd_pos=float("nan")), dict(kp_rot="1"),
+                dict(kd_rot=-0.1)):
         with pytest.raises(InvalidInputError):
             ControlOptions(**bad)
     with pytest.raises(InvalidInputError):
@@ -117,6 +248,10 @@ def test_control_options_and_inputs_are_checked(robot):
     grasp = next(GraspSampler(robot, "cube").sample(Pose([0, 0, 0.0325]), robot.default_q, 0))
     with pytest.raises(InvalidInputError):
         ctrl.torques(robot.default_q, np.zeros(9), robot.default_q, grasp=grasp)  # no object pose
+    with pytest.raises(InvalidInputError):
+        ObjectReference([0.0, 0.0, 0.05])
+    with pytest.raises(InvalidInputError):
+        ObjectReference(Pose([0.0, 0.0, 0.05]), velocity=np.zeros(3))
 
 
 def test_episode_options_are_checked():

@@ -12,13 +12,15 @@ simulated time) on a :class:`~rrc_opt.model.mujoco_scene.MujocoScene`:
    ``approach_lift``), down to them and in to the contacts (minimum-jerk joint
    moves of ``approach_time`` each; inactive fingers stay where they are);
 3. **grasp**: the fingertip forces ramp up over ``grasp_ramp``;
-4. **track** the trajectory at 1 kHz with :class:`~.controller.GraspController`;
-   the object is **dropped** when it is farther than ``drop_distance`` from
-   where the trajectory has it;
+4. **track** the trajectory at 1 kHz with :class:`~.controller.GraspController`
+   (the trajectory's object pose and velocity, by finite differences, are the
+   reference of the object-pose feedback); the object is **dropped** when it is
+   farther than ``drop_distance`` from where the trajectory has it;
 5. **hold** the object at the goal until the episode ends, moving the
    fingertips by ``tip_gain`` x the remaining position error every
    ``tip_period`` (tip adjustment), with the same drop test against the held
-   pose;
+   pose. The held pose (moved along with the tips) is the reference of the
+   object-pose feedback;
 6. after a drop: **release** (forces off, the tips back along their normals
    and up, the fingers to the start configuration), wait until the object rests
    (at most ``settle_time``), and plan again from there, at most ``max_plans``
@@ -63,7 +65,7 @@ from ..model.mujoco_scene import MujocoScene, build_scene
 from ..model.trifinger import TriFinger
 from ..planning import Plan, PlanOptions, Planner, goal_cost_function, planner_for
 from ..task import Goal, Pose, State, resting_orientation
-from .controller import ControlOptions, GraspController
+from .controller import ControlOptions, GraspController, ObjectReference, rotation_error
 
 __all__ = ["EpisodeOptions", "EpisodeResult", "plan_and_execute"]
 
@@ -199,12 +201,20 @@ class _Runner:
         self.events.append((self.steps * self.dt, text))
         logger.info("t=%.3f s: %s", self.steps * self.dt, text)
 
-    def step(self, q_ref, dq_ref=None, ddq_ref=None, grasp=None, acc=None, force_scale=1.0) -> Pose:
+    def object_velocity(self) -> np.ndarray:
+        """(6,) measured object velocity, linear [m/s] and angular [rad/s], both world frame."""
+        v = self.sim.object_velocity()
+        v[3:] = self.pose.rotation @ v[3:]  # MuJoCo gives the angular part in the object frame
+        return v
+
+    def step(self, q_ref, dq_ref=None, ddq_ref=None, grasp=None, acc=None, force_scale=1.0,
+             reference: ObjectReference | None = None) -> Pose:
         if self.steps >= self.n_steps:
             raise _EpisodeOver
         sim = self.sim
+        vel = self.object_velocity() if reference is not None else None
         tau = self.ctrl.torques(sim.joint_positions(), sim.joint_velocities(), q_ref, dq_ref, ddq_ref, grasp,
-                                self.pose, acc, force_scale)
+                                self.pose, acc, force_scale, vel, reference)
         sim.set_torques(tau)
         sim.step()
         self.steps += 1
@@ -275,13 +285,18 @@ class _Runner:
     def track(self, plan: Plan) -> bool:
         """Follow the trajectory; False when the object was dropped."""
         S = plan.trajectory.sample(1.0 / self.dt)
-        P = S["positions"]
+        P, Q = S["positions"], S["quaternions"]
         acc = np.zeros_like(P)
+        vel = np.zeros((len(P), 6))  # reference velocity: linear, angular (world), forward differences
         if len(P) >= 3:
             acc[1:-1] = (P[2:] - 2 * P[1:-1] + P[:-2]) / self.dt**2
+        for i in range(len(P) - 1):
+            vel[i, :3] = (P[i + 1] - P[i]) / self.dt
+            vel[i, 3:] = rotation_error(Q[i + 1], Q[i]) / self.dt
         g = plan.grasp
         for i in range(len(S["t"])):
-            pose = self.step(S["q"][i], S["dq"][i], S["ddq"][i], g, acc[i])
+            ref = ObjectReference(Pose(P[i], Q[i]), vel[i], acc[i])
+            pose = self.step(S["q"][i], S["dq"][i], S["ddq"][i], g, acc[i], reference=ref)
             if np.linalg.norm(pose.position - P[i]) > self.o.drop_distance:
                 return False
         return True
@@ -290,13 +305,14 @@ class _Runner:
         """Hold until the episode ends, adjusting the tips; False when the object was dropped."""
         g = plan.grasp
         q_ref = plan.trajectory.q(plan.trajectory.duration).copy()
-        p_ref = plan.trajectory.object_pose(plan.trajectory.duration)[0].copy()
+        p_ref, quat_ref = plan.trajectory.object_pose(plan.trajectory.duration)
+        held = Pose(p_ref, quat_ref)  # where the tips' reference holds the object
         period = max(1, int(round(self.o.tip_period / self.dt))) if self.o.tip_period > 0 else 0
         i = 0
         while True:
-            pose = self.step(q_ref, grasp=g)
+            pose = self.step(q_ref, grasp=g, reference=ObjectReference(held))
             i += 1
-            if np.linalg.norm(pose.position - p_ref) > self.o.drop_distance:
+            if np.linalg.norm(pose.position - held.position) > self.o.drop_distance:
                 return False
             if period and i % period == 0 and self.o.tip_gain > 0:
                 shift = self.o.tip_gain * (self.goal.pose.position - pose.position)
@@ -304,7 +320,7 @@ class _Runner:
                 r = self.robot.ik(tips, seed=q_ref, active=g.active)
                 if r.success and np.max(np.abs(r.q - q_ref)) < 0.2:
                     q_ref = r.q
-                    p_ref = p_ref + shift
+                    held = Pose(held.position + shift, held.orientation)
 
     def goal_is_carried(self, goal: Goal) -> bool:
         return goal.level == 1 and self.o.carry_height > 0.0
