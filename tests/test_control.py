@@ -10,6 +10,7 @@ from scipy.spatial.transform import Rotation
 from rrc_opt import CUBE, CUBOID, InvalidInputError, Pose, State, sample_goal, sample_initial_pose
 from rrc_opt.control import ControlOptions, EpisodeOptions, GraspController, plan_and_execute
 from rrc_opt.control.controller import GRAVITY, ObjectReference, rotation_error
+from rrc_opt.control.episode import orientation_correction
 from rrc_opt.grasp.sampler import GraspSampler
 from rrc_opt.model.collision import CollisionModel
 from rrc_opt.model.mujoco_scene import build_scene
@@ -225,6 +226,22 @@ def test_zero_gains_give_the_feed_forward_forces_and_torques(robot):
         assert new.feedback_scale == 0.0
 
 
+def test_orientation_correction_turns_the_object_onto_the_goal():
+    rng = np.random.default_rng(7)
+    for obj in (CUBE, CUBOID):
+        for _ in range(10):
+            pose = Pose([0.0, 0.0, 0.05], Rotation.random(random_state=rng).as_quat())
+            goal = sample_goal(4, obj, rng)
+            turned = Rotation.from_rotvec(orientation_correction(pose, goal)) * Rotation.from_quat(pose.orientation)
+            if obj.long_axis_cost:  # the long axis onto the goal's, by the smallest turn
+                y, y_goal = turned.apply([0, 1.0, 0]), goal.pose.rotation[:, 1]
+                np.testing.assert_allclose(y, y_goal, atol=1e-9)
+                angle = np.linalg.norm(orientation_correction(pose, goal))
+                assert angle == pytest.approx(np.arccos(np.clip(pose.rotation[:, 1] @ y_goal, -1, 1)))
+            else:
+                np.testing.assert_allclose(turned.as_matrix(), goal.pose.rotation, atol=1e-9)
+
+
 def test_tip_forces_are_capped(robot):
     sampler = GraspSampler(robot, "cube")
     pose = Pose([0.0, 0.0, 0.06])
@@ -256,7 +273,8 @@ def test_control_options_and_inputs_are_checked(robot):
 
 def test_episode_options_are_checked():
     for bad in (dict(duration=0.0), dict(drop_distance=-1.0), dict(tip_gain=1.5), dict(max_plans=0),
-                dict(centre_radius=-0.1), dict(plan="fast"), dict(max_preliminary=1.5)):
+                dict(centre_radius=-0.1), dict(plan="fast"), dict(max_preliminary=1.5),
+                dict(tip_rotation_gain=-0.1), dict(tip_rotation_gain=True), dict(tip_max_rotation=-1.0)):
         with pytest.raises(InvalidInputError):
             EpisodeOptions(**bad)
 

@@ -18,9 +18,11 @@ simulated time) on a :class:`~rrc_opt.model.mujoco_scene.MujocoScene`:
    farther than ``drop_distance`` from where the trajectory has it;
 5. **hold** the object at the goal until the episode ends, moving the
    fingertips by ``tip_gain`` x the remaining position error every
-   ``tip_period`` (tip adjustment), with the same drop test against the held
-   pose. The held pose (moved along with the tips) is the reference of the
-   object-pose feedback;
+   ``tip_period`` (tip adjustment) and, at level 4, turning them about the
+   object's centre by ``tip_rotation_gain`` x the remaining orientation error
+   (the long-axis error for the cuboid; at most ``tip_max_rotation`` per
+   adjustment), with the same drop test against the held pose. The held pose
+   (moved along with the tips) is the reference of the object-pose feedback;
 6. after a drop: **release** (forces off, the tips back along their normals
    and up, the fingers to the start configuration), wait until the object rests
    (at most ``settle_time``), and plan again from there, at most ``max_plans``
@@ -57,6 +59,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from .._checks import number
 from ..errors import InvalidInputError
@@ -90,6 +93,8 @@ class EpisodeOptions:
         max_plans: plans per episode at most.
         tip_period: period [s] of the tip adjustment while holding (0 switches it off).
         tip_gain: share of the remaining position error corrected per adjustment.
+        tip_rotation_gain: share of the remaining orientation error corrected per adjustment (level 4 only).
+        tip_max_rotation: largest turn of the tips per adjustment [rad].
         count_planning_time: hold the robot still for as long as each plan took (wall time).
         centre_radius: an object whose centre is farther than this [m] from the arena's centre is
             first moved to the centre of the floor and released (move-to-centre; None: never).
@@ -112,6 +117,8 @@ class EpisodeOptions:
     max_plans: int = 8
     tip_period: float = 0.15
     tip_gain: float = 0.5
+    tip_rotation_gain: float = 0.5
+    tip_max_rotation: float = 0.1
     count_planning_time: bool = True
     centre_radius: float | None = 0.06
     align_tolerance: float | None = 0.05
@@ -125,13 +132,15 @@ class EpisodeOptions:
             raise InvalidInputError(f"control must be ControlOptions, got {type(self.control).__name__}")
         for name in ("duration", "approach_time", "grasp_ramp", "drop_distance", "settle_time"):
             number(getattr(self, name), f"EpisodeOptions.{name}", strict=True)
-        for name in ("approach_clearance", "approach_lift", "tip_period", "carry_height"):
+        for name in ("approach_clearance", "approach_lift", "tip_period", "carry_height", "tip_max_rotation"):
             number(getattr(self, name), f"EpisodeOptions.{name}")
         for name in ("centre_radius", "align_tolerance"):
             if getattr(self, name) is not None:
                 number(getattr(self, name), f"EpisodeOptions.{name}")
-        if not 0.0 <= self.tip_gain <= 1.0:
-            raise InvalidInputError(f"EpisodeOptions.tip_gain must lie in [0, 1], got {self.tip_gain!r}")
+        for name in ("tip_gain", "tip_rotation_gain"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not 0.0 <= v <= 1.0:
+                raise InvalidInputError(f"EpisodeOptions.{name} must lie in [0, 1], got {v!r}")
         for name, low in (("max_plans", 1), ("max_preliminary", 0)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
@@ -170,6 +179,18 @@ class EpisodeResult:
     def __repr__(self):
         return (f"EpisodeResult(reward={self.reward:.1f}, steps={self.steps}, final_cost={self.final_cost:.4f}, "
                 f"plans={len(self.plans)}, drops={self.drops})")
+
+
+def orientation_correction(pose: Pose, goal: Goal) -> np.ndarray:
+    """(3,) rotation vector [rad], world frame, that turns ``pose`` to ``goal``'s orientation: the full
+    rotation for the cube, the shortest turn of the long axis (object y) onto the goal's for the cuboid."""
+    if not goal.obj.long_axis_cost:
+        return rotation_error(goal.pose.orientation, pose.orientation)
+    a, b = pose.rotation[:, 1], goal.pose.rotation[:, 1]
+    axis = np.cross(a, b)
+    s = float(np.linalg.norm(axis))
+    angle = math.atan2(s, float(a @ b))
+    return axis * (angle / s) if s > 1e-9 else np.zeros(3)
 
 
 class _EpisodeOver(Exception):
@@ -308,19 +329,27 @@ class _Runner:
         p_ref, quat_ref = plan.trajectory.object_pose(plan.trajectory.duration)
         held = Pose(p_ref, quat_ref)  # where the tips' reference holds the object
         period = max(1, int(round(self.o.tip_period / self.dt))) if self.o.tip_period > 0 else 0
+        turn = self.o.tip_rotation_gain if self.goal.level == 4 else 0.0
         i = 0
         while True:
             pose = self.step(q_ref, grasp=g, reference=ObjectReference(held))
             i += 1
             if np.linalg.norm(pose.position - held.position) > self.o.drop_distance:
                 return False
-            if period and i % period == 0 and self.o.tip_gain > 0:
+            if period and i % period == 0 and (self.o.tip_gain > 0 or turn > 0):
                 shift = self.o.tip_gain * (self.goal.pose.position - pose.position)
-                tips = self.robot.fingertip_positions(q_ref) + shift
-                r = self.robot.ik(tips, seed=q_ref, active=g.active)
+                tips = self.robot.fingertip_positions(q_ref)
+                quat = held.orientation
+                if turn > 0:  # turn the tips about the object's centre
+                    rotvec = turn * orientation_correction(pose, self.goal)
+                    rotvec *= min(1.0, self.o.tip_max_rotation / max(float(np.linalg.norm(rotvec)), 1e-12))
+                    turn_by = Rotation.from_rotvec(rotvec)
+                    tips = turn_by.apply(tips - pose.position) + pose.position
+                    quat = (turn_by * Rotation.from_quat(quat)).as_quat()
+                r = self.robot.ik(tips + shift, seed=q_ref, active=g.active)
                 if r.success and np.max(np.abs(r.q - q_ref)) < 0.2:
                     q_ref = r.q
-                    held = Pose(held.position + shift, held.orientation)
+                    held = Pose(held.position + shift, quat)
 
     def goal_is_carried(self, goal: Goal) -> bool:
         return goal.level == 1 and self.o.carry_height > 0.0
