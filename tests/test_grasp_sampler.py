@@ -2,6 +2,7 @@ import itertools
 
 import numpy as np
 import pytest
+from scipy.optimize import linprog, minimize
 from scipy.spatial.transform import Rotation
 
 from rrc_opt import CUBE, CUBOID, InvalidInputError, Pose, sample_goal, sample_initial_pose
@@ -9,6 +10,7 @@ from rrc_opt.grasp.grasp import Grasp, contacts_from_fingertips, pinch_turn_ok
 from rrc_opt.grasp.sampler import GraspOptions, GraspSampler, axis_contacts, heuristic_contacts, pinch_holds
 from rrc_opt.task import ARENA_RADIUS
 
+from test_forces import qp_data
 from verify import box_distance, force_closure_lp, squeeze_lp, verify_grasp_at
 
 
@@ -153,6 +155,47 @@ def test_reachable_pool_and_sets_agree_with_per_point_checks(robot, sampler):
         n_verified += checked
     print(f"{obj.name}: {n_pinch_sets} pinch sets, {n_verified} grasps of the pool's sets verified")
     assert n_pinch_sets > 0 and n_verified > 0  # both kinds of set, and the grasps, are exercised
+
+
+def least_norm_peak(grasp, pose, f_min=1.0):
+    """Independent: the largest force of the least-norm forces that hold ``grasp``'s object at ``pose``
+    against gravity (SciPy: an LP for feasibility, then SLSQP), inf when none exist."""
+    act = grasp.active
+    p, n = grasp.points[act], grasp.normals[act]
+    w = np.r_[pose.rotation.T @ [0.0, 0.0, grasp.obj.mass * 9.81], np.zeros(3)]
+    Aeq, beq, D, d = qp_data(p, n, w, f_min, mu=grasp.obj.friction)
+    k = 3 * len(p)
+    lp = linprog(np.zeros(k), A_ub=-D, b_ub=-d, A_eq=Aeq, b_eq=beq, bounds=[(None, None)] * k, method="highs")
+    if lp.status != 0:
+        return np.inf
+    U, sv, _ = np.linalg.svd(Aeq, full_matrices=False)  # independent rows only (two contacts: five)
+    r = int(np.sum(sv > 1e-9 * sv[0]))
+    Aeq, beq = U[:, :r].T @ Aeq, U[:, :r].T @ beq
+    res = minimize(lambda x: x @ x, lp.x, jac=lambda x: 2 * x, method="SLSQP",
+                   constraints=[{"type": "eq", "fun": lambda x: Aeq @ x - beq, "jac": lambda x: Aeq},
+                                {"type": "ineq", "fun": lambda x: D @ x - d, "jac": lambda x: D}],
+                   options={"ftol": 1e-12, "maxiter": 500})
+    assert res.success, res.message
+    return float(np.max(np.linalg.norm(res.x.reshape(-1, 3), axis=1)))
+
+
+def test_grasps_hold_the_object_within_the_force_cap(robot, sampler):
+    """hold_force agrees with an independent least-norm solve; grasps that need more than the cap turn up
+    without the test and never with it."""
+    rng = np.random.default_rng(21)
+    cap = sampler.options.max_hold_force
+    free = GraspSampler(robot, sampler.obj, GraspOptions(max_hold_force=None), collision=sampler.collision)
+    n_over = n_checked = 0
+    for pose in poses_for(sampler.obj, rng, 8):
+        for g in itertools.islice(free.sample(pose, robot.default_q, rng, budget=5.0), 12):
+            peak, ref = sampler.hold_force(g, pose), least_norm_peak(g, pose)
+            assert (np.isinf(peak) and np.isinf(ref)) or abs(peak - ref) < 1e-3 * max(1.0, ref), (peak, ref)
+            n_over += peak > cap
+            n_checked += 1
+        for g in itertools.islice(sampler.sample(pose, robot.default_q, rng, budget=5.0), 5):
+            assert least_norm_peak(g, pose) <= cap + 1e-3
+    print(f"{sampler.obj.name}: {n_over} of {n_checked} grasps found without the test need more than {cap} N")
+    assert n_over > 0
 
 
 def test_scores_ordered_within_heuristic_batch(robot, sampler):

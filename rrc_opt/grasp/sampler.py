@@ -15,7 +15,9 @@ closed-form IK seeded from the current configuration, then ranked by its score
 (the joint motion to reach the grasp; partial grasps rank after full ones) and
 checked cheapest first: fingertip above the floor, no collision of any link
 with the object (tips excepted), the floor (tips may touch it, not go under it),
-the arena wall or another finger, and force closure for full grasps.
+the arena wall or another finger, force closure for full grasps, and fingertip
+forces of at most ``max_hold_force`` that hold the object against gravity at
+the start (and the goal) pose.
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ from ..model.collision import CollisionModel
 from ..model.objects import get_object
 from ..model.trifinger import FINGER_NAMES, TriFinger
 from ..task import ARENA_RADIUS, Pose, as_rng
-from .forces import is_force_closure
+from .forces import WrenchDistributor, is_force_closure
 from .grasp import MAX_PINCH_SPIN, Grasp, pinch_turn_ok
 
 __all__ = ["GraspSampler", "GraspOptions", "heuristic_contacts", "axis_contacts", "pinch_holds"]
@@ -45,6 +47,8 @@ logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
 
 _PERMS = list(itertools.permutations(range(3)))
+_G = 9.81
+"""Gravitational acceleration [m/s^2]."""
 
 
 @dataclass(frozen=True)
@@ -65,6 +69,12 @@ class GraspOptions:
         floor_tolerance: how far [m] a fingertip sphere may reach below the floor plane
             (the tips may touch the floor, as when grasping a flat cuboid).
         require_force_closure: reject full grasps that are not in force closure.
+        max_hold_force: reject grasps that cannot hold the object still against gravity, at the start
+            pose and the goal pose, with fingertip forces of at most this much [N] each, every one
+            pushing with at least ``hold_normal_force`` (the least-norm forces of
+            :class:`~rrc_opt.grasp.WrenchDistributor`, as the controller asks for; None: no check).
+            Grasps near the edge of force closure need internal forces far above what the motors give.
+        hold_normal_force: least normal force [N] of that test.
         budget: default time budget [s] of one :meth:`GraspSampler.sample` call.
         max_batches: random batches per call at most.
         n_pool: contact points (and as many antipodes) in the pool of contacts each finger reaches at
@@ -79,6 +89,8 @@ class GraspOptions:
     partial_penalty: float = 3.0
     floor_tolerance: float = 0.002
     require_force_closure: bool = True
+    max_hold_force: float | None = 3.0
+    hold_normal_force: float = 1.0
     budget: float = 1.0
     max_batches: int = 50
     n_pool: int = 128
@@ -92,7 +104,10 @@ class GraspOptions:
             v = getattr(self, name)
             if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise InvalidInputError(f"{name} must be None or finite and >= 0 m, got {v!r}")
-        for name in ("partial_penalty", "floor_tolerance"):
+        if self.max_hold_force is not None and not (isinstance(self.max_hold_force, (int, float))
+                                                    and math.isfinite(self.max_hold_force) and self.max_hold_force > 0):
+            raise InvalidInputError(f"max_hold_force must be None or finite and > 0 N, got {self.max_hold_force!r}")
+        for name in ("partial_penalty", "floor_tolerance", "hold_normal_force"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise InvalidInputError(f"{name} must be finite and >= 0, got {v!r}")
@@ -227,6 +242,7 @@ class GraspSampler:
         self._finger_from = np.array([d.oMi[robot.model.getJointId(f"finger_middle_to_lower_joint_{n}")].translation
                                       for n in FINGER_NAMES])
         self._allowed = {}
+        self._distributor = WrenchDistributor(3, mu=self.obj.friction, min_normal_force=self.options.hold_normal_force)
 
     # --------------------------------------------------------------- checks
     def allowed_pairs(self, active) -> frozenset:
@@ -238,6 +254,15 @@ class GraspSampler:
             out = CollisionModel.tip_contacts(fingers) | CollisionModel.tips_on_floor(fingers)
             self._allowed[key] = out
         return out
+
+    def hold_force(self, grasp: Grasp, pose: Pose) -> float:
+        """Largest fingertip force [N] of the least-norm forces that hold the object still at ``pose``
+        against gravity (each pushing with at least ``hold_normal_force``, friction pyramids in the object
+        frame); inf when no such forces exist."""
+        weight = pose.rotation.T @ np.array([0.0, 0.0, self.obj.mass * _G])
+        res = self._distributor.solve(grasp.points, grasp.normals, np.concatenate([weight, np.zeros(3)]),
+                                      active=grasp.active)
+        return float(np.max(np.linalg.norm(res.forces, axis=1))) if res.found else math.inf
 
     def check_pose(self, pose: Pose) -> None:
         """Raise :class:`InvalidInputError` unless ``pose`` has its centre inside the arena and above the floor."""
@@ -527,5 +552,8 @@ class GraspSampler:
                 continue
             grasp = Grasp(points, normals, act, self.obj, self.tip_radius, q, score, source)
             if goal_pose is not None and self.realise(grasp, goal_pose, q) is None:
+                continue
+            cap = opts.max_hold_force
+            if cap is not None and any(self.hold_force(grasp, p) > cap for p in (pose, goal_pose) if p is not None):
                 continue
             yield grasp
