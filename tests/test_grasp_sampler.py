@@ -183,16 +183,17 @@ def test_grasps_hold_the_object_within_the_force_cap(robot, sampler):
     """hold_force agrees with an independent least-norm solve; grasps that need more than the cap turn up
     without the test and never with it."""
     rng = np.random.default_rng(21)
-    cap = sampler.options.max_hold_force
+    cap = 3.0
     free = GraspSampler(robot, sampler.obj, GraspOptions(max_hold_force=None), collision=sampler.collision)
+    capped = GraspSampler(robot, sampler.obj, GraspOptions(max_hold_force=cap), collision=sampler.collision)
     n_over = n_checked = 0
     for pose in poses_for(sampler.obj, rng, 8):
         for g in itertools.islice(free.sample(pose, robot.default_q, rng, budget=5.0), 12):
-            peak, ref = sampler.hold_force(g, pose), least_norm_peak(g, pose)
+            peak, ref = capped.hold_force(g, pose), least_norm_peak(g, pose)
             assert (np.isinf(peak) and np.isinf(ref)) or abs(peak - ref) < 1e-3 * max(1.0, ref), (peak, ref)
             n_over += peak > cap
             n_checked += 1
-        for g in itertools.islice(sampler.sample(pose, robot.default_q, rng, budget=5.0), 5):
+        for g in itertools.islice(capped.sample(pose, robot.default_q, rng, budget=5.0), 5):
             assert least_norm_peak(g, pose) <= cap + 1e-3
     print(f"{sampler.obj.name}: {n_over} of {n_checked} grasps found without the test need more than {cap} N")
     assert n_over > 0

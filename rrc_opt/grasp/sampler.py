@@ -15,9 +15,9 @@ closed-form IK seeded from the current configuration, then ranked by its score
 (the joint motion to reach the grasp; partial grasps rank after full ones) and
 checked cheapest first: fingertip above the floor, no collision of any link
 with the object (tips excepted), the floor (tips may touch it, not go under it),
-the arena wall or another finger, force closure for full grasps, and fingertip
-forces of at most ``max_hold_force`` that hold the object against gravity at
-the start (and the goal) pose.
+the arena wall or another finger, force closure for full grasps, and, when
+``max_hold_force`` is set, fingertip forces of at most that much that hold the
+object against gravity at the start (and the goal) pose.
 """
 
 from __future__ import annotations
@@ -72,8 +72,10 @@ class GraspOptions:
         max_hold_force: reject grasps that cannot hold the object still against gravity, at the start
             pose and the goal pose, with fingertip forces of at most this much [N] each, every one
             pushing with at least ``hold_normal_force`` (the least-norm forces of
-            :class:`~rrc_opt.grasp.WrenchDistributor`, as the controller asks for; None: no check).
-            Grasps near the edge of force closure need internal forces far above what the motors give.
+            :class:`~rrc_opt.grasp.WrenchDistributor`, as the controller asks for); None (default): no
+            check. Grasps near the edge of force closure need internal forces far above the controller's
+            ``max_tip_force`` (3 N); checking for 3 N makes such grasps rare but fewer grasps hold at
+            both poses, so planning takes longer and regrasps more often.
         hold_normal_force: least normal force [N] of that test.
         budget: default time budget [s] of one :meth:`GraspSampler.sample` call.
         max_batches: random batches per call at most.
@@ -89,7 +91,7 @@ class GraspOptions:
     partial_penalty: float = 3.0
     floor_tolerance: float = 0.002
     require_force_closure: bool = True
-    max_hold_force: float | None = 3.0
+    max_hold_force: float | None = None
     hold_normal_force: float = 1.0
     budget: float = 1.0
     max_batches: int = 50
