@@ -224,8 +224,10 @@ def test_sampler_bad_input(robot, sampler):
         next(sampler.sample(Pose([0.0, 0.0, 0.05]), np.zeros(5), 0))
     with pytest.raises(InvalidInputError):
         next(sampler.sample(Pose([0.0, 0.0, 0.05]), robot.default_q, 0, budget=-1))
-    with pytest.raises(InvalidInputError):
-        GraspOptions(n_random=-2)
+    for bad in ({"n_random": -2}, {"n_pool": -1}, {"n_pool": 2.5}, {"max_hold_force": 0.0},
+                {"max_hold_force": float("inf")}, {"max_hold_force": True}, {"hold_normal_force": -1.0}):
+        with pytest.raises(InvalidInputError):
+            GraspOptions(**bad)
     with pytest.raises(InvalidInputError):
         Grasp(np.zeros((3, 3)), np.zeros((3, 3)), [True, True, True], "cube")
     with pytest.raises(InvalidInputError):

@@ -106,8 +106,8 @@ class GraspOptions:
             v = getattr(self, name)
             if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise InvalidInputError(f"{name} must be None or finite and >= 0 m, got {v!r}")
-        if self.max_hold_force is not None and not (isinstance(self.max_hold_force, (int, float))
-                                                    and math.isfinite(self.max_hold_force) and self.max_hold_force > 0):
+        v = self.max_hold_force
+        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0)):
             raise InvalidInputError(f"max_hold_force must be None or finite and > 0 N, got {self.max_hold_force!r}")
         for name in ("partial_penalty", "floor_tolerance", "hold_normal_force"):
             v = getattr(self, name)
