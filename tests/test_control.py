@@ -319,6 +319,19 @@ def test_cube_level_2_episode_lifts_the_cube_to_the_goal(robot, scene, seed):
     assert res.reward > -0.5 * 12000 * trace[0, 1]  # better than holding the start pose for the episode
 
 
+def test_cube_level_2_episode_with_object_pose_feedback(robot, scene):
+    """The feedback path of the episode (object references along the trajectory and while holding) runs
+    end to end and still brings the cube to the goal."""
+    rng = np.random.default_rng(0)
+    start = sample_initial_pose(CUBE, rng)
+    goal = sample_goal(2, CUBE, rng)
+    control = ControlOptions(kp_pos=20.0, kd_pos=0.5, kp_rot=0.05, kd_rot=0.002)
+    res = plan_and_execute(State(robot.default_q, np.zeros(9), start, CUBE), goal,
+                           options=EpisodeOptions(duration=12.0, control=control, **_DETERMINISTIC), sim=scene)
+    assert res.final_cost < 0.01 and res.drops == 0
+    assert any(text == "trajectory done; holding" for _, text in res.events)
+
+
 def test_command_line_runs_an_episode(capsys):
     from rrc_opt.cli import main
 

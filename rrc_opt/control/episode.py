@@ -203,6 +203,8 @@ class _Runner:
         self.planner = planner
         self.robot: TriFinger = planner.robot
         self.ctrl = GraspController(self.robot, sim.obj.mass, sim.obj.friction, options.control)
+        c = options.control
+        self.feedback = bool(c.kp_pos or c.kd_pos or c.kp_rot or c.kd_rot)  # object-pose references needed
         self.cost = goal_cost_function(goal)
         self.n_steps = int(round(options.duration / sim.model.opt.timestep))
         self.dt = float(sim.model.opt.timestep)
@@ -311,12 +313,13 @@ class _Runner:
         vel = np.zeros((len(P), 6))  # reference velocity: linear, angular (world), forward differences
         if len(P) >= 3:
             acc[1:-1] = (P[2:] - 2 * P[1:-1] + P[:-2]) / self.dt**2
-        for i in range(len(P) - 1):
-            vel[i, :3] = (P[i + 1] - P[i]) / self.dt
-            vel[i, 3:] = rotation_error(Q[i + 1], Q[i]) / self.dt
+        if self.feedback:
+            for i in range(len(P) - 1):
+                vel[i, :3] = (P[i + 1] - P[i]) / self.dt
+                vel[i, 3:] = rotation_error(Q[i + 1], Q[i]) / self.dt
         g = plan.grasp
         for i in range(len(S["t"])):
-            ref = ObjectReference(Pose(P[i], Q[i]), vel[i], acc[i])
+            ref = ObjectReference(Pose(P[i], Q[i]), vel[i], acc[i]) if self.feedback else None
             pose = self.step(S["q"][i], S["dq"][i], S["ddq"][i], g, acc[i], reference=ref)
             if np.linalg.norm(pose.position - P[i]) > self.o.drop_distance:
                 return False
@@ -332,7 +335,7 @@ class _Runner:
         turn = self.o.tip_rotation_gain if self.goal.level == 4 else 0.0
         i = 0
         while True:
-            pose = self.step(q_ref, grasp=g, reference=ObjectReference(held))
+            pose = self.step(q_ref, grasp=g, reference=ObjectReference(held) if self.feedback else None)
             i += 1
             if np.linalg.norm(pose.position - held.position) > self.o.drop_distance:
                 return False
