@@ -422,9 +422,9 @@ class GraspSampler:
         pairs = [(a, b, np.flatnonzero(reached[:, a] & reached[anti, b] & pinch))
                  for a in range(3) for b in range(3) if a != b]
         pairs = [p for p in pairs if len(p[2])]
+        full = all(len(c) for c in lists)
         out = []
         for i in range(self.options.n_random):
-            full = all(len(c) for c in lists)
             if (i % 2 or not full) and pairs:
                 a, b, both = pairs[int(rng.integers(len(pairs)))]
                 idx = [-1, -1, -1]
