@@ -12,6 +12,7 @@ the bounding-sphere radius so that no corner can reach below the floor.
 
 from __future__ import annotations
 
+import math
 import json
 import os
 from dataclasses import dataclass
@@ -299,8 +300,11 @@ def resting_orientation(goal_orientation, obj="cube", start_orientation=None) ->
     The object rests on one of its largest faces (see :func:`sample_initial_pose`)
     turned about the vertical. With ``start_orientation`` given, the face that is
     down in it stays down and only the yaw is chosen (the align-yaw motion);
-    without, the face is chosen too (align-yaw and align-pitch). The yaw is the
-    closed-form maximiser of ``trace(R_goal^T R_z(yaw) F)``.
+    without, the face is chosen too (align-yaw and align-pitch). Nearest as the
+    level-4 cost measures it: by the rotation angle, the closed-form maximiser of
+    ``trace(R_goal^T R_z(yaw) F)``; for an object whose cost compares only the long
+    (y) axis, by the angle between the long axes (the yaw that turns the long axis
+    towards the goal's), ties (a vertical goal axis) broken by the rotation angle.
     """
     obj = get_object(obj)
     Rg = quat_to_matrix(unit_quaternion(goal_orientation, "goal_orientation"))
@@ -310,15 +314,18 @@ def resting_orientation(goal_orientation, obj="cube", start_orientation=None) ->
     else:
         heights = np.array([np.abs(r.apply(np.diag(obj.half_size))[:, 2]).max() for r in _FACE_UP])
         faces = [_FACE_UP[i].as_matrix() for i in np.flatnonzero(heights <= heights.min() + 1e-12)]
-    best, best_tr = None, -np.inf
+    g = Rg[:, 1]
+    best, best_key = None, None
     for F in faces:
         M = F @ Rg.T
         yaw = np.arctan2(M[0, 1] - M[1, 0], M[0, 0] + M[1, 1])
-        Rz = Rotation.from_euler("z", yaw).as_matrix()
-        R = Rz @ F
-        tr = np.trace(Rg.T @ R)
-        if tr > best_tr:
-            best, best_tr = R, tr
+        v = F[:, 1]
+        if obj.long_axis_cost and math.hypot(v[0], v[1]) > 1e-9 and math.hypot(g[0], g[1]) > 1e-9:
+            yaw = np.arctan2(g[1], g[0]) - np.arctan2(v[1], v[0])
+        R = Rotation.from_euler("z", yaw).as_matrix() @ F
+        key = (round(float(R[:, 1] @ g), 9) if obj.long_axis_cost else 0.0, float(np.trace(Rg.T @ R)))
+        if best_key is None or key > best_key:
+            best, best_key = R, key
     return Rotation.from_matrix(best).as_quat()
 
 

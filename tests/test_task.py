@@ -160,12 +160,26 @@ def test_resting_orientation_is_nearest_resting_pose(obj):
         R = Rotation.from_quat(q)
         # It rests on a largest face: the centre height equals the smallest half size.
         assert np.abs(R.apply(np.diag(obj.half_size))[:, 2]).max() == pytest.approx(obj.min_height)
-        best = (goal.inv() * R).magnitude()
-        # No sampled resting orientation is nearer to the goal.
+        # No sampled resting orientation is nearer to the goal, as the level-4 cost measures it: by the
+        # rotation angle, for the cuboid by the long-axis angle (and then by the rotation angle).
+        def key(r):
+            axis = np.arccos(np.clip(r.apply([0, 1, 0]) @ goal.apply([0, 1, 0]), -1, 1)) if obj.long_axis_cost else 0
+            return axis, (goal.inv() * r).magnitude()
+
+        best = key(R)
         for _ in range(200):
-            other = Rotation.from_quat(sample_initial_pose(obj, rng).orientation)
-            assert (goal.inv() * other).magnitude() >= best - 1e-9
+            other = key(Rotation.from_quat(sample_initial_pose(obj, rng).orientation))
+            assert other[0] >= best[0] - 1e-9
+            if other[0] <= best[0] + 1e-9:
+                assert other[1] >= best[1] - 1e-9
         # Yaw only: the face down in the start stays down.
         start = Rotation.from_quat(sample_initial_pose(obj, rng).orientation)
         qy = Rotation.from_quat(resting_orientation(goal.as_quat(), obj, start.as_quat()))
         np.testing.assert_allclose(qy.inv().apply([0, 0, 1]), start.inv().apply([0, 0, 1]), atol=1e-9)
+        # ... and no other yaw of it is nearer.
+        best = key(qy)
+        for yaw in np.linspace(0, 2 * np.pi, 73):
+            other = key(Rotation.from_euler("z", yaw) * start)
+            assert other[0] >= best[0] - 1e-9
+            if other[0] <= best[0] + 1e-9:
+                assert other[1] >= best[1] - 1e-9
