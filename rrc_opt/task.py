@@ -38,6 +38,8 @@ __all__ = [
     "as_rng",
     "quat_to_matrix",
     "resting_orientation",
+    "alignment_steps",
+    "ALIGN_MAX_YAW",
 ]
 
 ARENA_RADIUS = 0.195
@@ -327,6 +329,73 @@ def resting_orientation(goal_orientation, obj="cube", start_orientation=None) ->
         if best_key is None or key > best_key:
             best, best_key = R, key
     return Rotation.from_matrix(best).as_quat()
+
+
+ALIGN_MAX_YAW = {"cube": math.radians(45.0), "cuboid": math.radians(90.0)}
+"""Default largest turn about the vertical [rad] of one step of :func:`alignment_steps`, per object: the
+grasp planner finds the cube's in-hand turns about the vertical reliably up to about 45 degrees, the
+cuboid's (whose cost ignores the spin about its long axis) up to about 135 degrees."""
+
+
+def alignment_steps(orientation, goal_orientation, obj="cube", max_yaw: float | None = None) -> list:
+    """Resting orientations (x, y, z, w) that take the object from ``orientation`` to the resting
+    orientation nearest ``goal_orientation``, one grasp at a time (the align-yaw and align-pitch motions).
+
+    Each step is a 90 degree tilt about a horizontal axis of the object (a neighbouring face goes down;
+    the cube only) or a turn about the vertical of at most ``max_yaw`` [rad] (None: the object's
+    :data:`ALIGN_MAX_YAW`); in-hand turns beyond these are rare to find. The target is
+    :func:`resting_orientation` of the goal (face and yaw for the cube; yaw only for the cuboid, which
+    keeps its face down). ``orientation`` is
+    first snapped to the nearest resting orientation.
+
+    Returns:
+        The orientations after each step, the target last; fewest steps (ties: the smaller total turn
+        about the vertical, then fewer tilts). Empty when the object rests in the target already.
+    """
+    obj = get_object(obj)
+    if max_yaw is None:
+        max_yaw = ALIGN_MAX_YAW.get(obj.name, ALIGN_MAX_YAW["cube"])
+    if isinstance(max_yaw, bool) or not (isinstance(max_yaw, (int, float)) and math.isfinite(max_yaw)
+                                         and 0.0 < max_yaw <= math.pi):
+        raise InvalidInputError(f"max_yaw must lie in (0, pi] rad, got {max_yaw!r}")
+    here = quat_to_matrix(resting_orientation(orientation, obj))
+    face = None if not obj.long_axis_cost else Rotation.from_matrix(here).as_quat()
+    target = quat_to_matrix(resting_orientation(goal_orientation, obj, face))
+
+    def yaw_to_target(M):  # the turn about the vertical from M to the target, or None (another face down)
+        D = target @ M.T
+        return math.atan2(D[1, 0], D[0, 0]) if D[2, 2] > math.cos(math.radians(1.0)) else None
+
+    def tilts(M):  # 90 degree turns about the object's horizontal axes
+        for i in range(3):
+            a = M[:, i]
+            if abs(a[2]) < 1e-6:
+                for sign in (1.0, -1.0):
+                    yield Rotation.from_rotvec(sign * math.pi / 2 * a / np.linalg.norm(a)).as_matrix() @ M
+
+    best = None
+    frontier = [(here, [])]
+    for depth in range(0 if obj.long_axis_cost else 4):  # two tilts reach any face; three vary the yaw
+        nxt = []
+        for M, seq in frontier:
+            yaw = yaw_to_target(M)
+            if yaw is not None:
+                turns = math.ceil(abs(yaw) / max_yaw - 1e-9)
+                key = (depth + turns, round(abs(yaw), 9), depth)
+                if best is None or key < best[0]:
+                    best = (key, seq, M, yaw, turns)
+            nxt += [(T, seq + [T]) for T in tilts(M)]
+        frontier = nxt
+    if obj.long_axis_cost:
+        yaw = yaw_to_target(here)
+        best = (None, [], here, yaw, math.ceil(abs(yaw) / max_yaw - 1e-9))
+    _, seq, M, yaw, turns = best
+    out = list(seq)
+    for k in range(1, turns + 1):
+        out.append(Rotation.from_euler("z", yaw * k / turns).as_matrix() @ M)
+    if out:
+        out[-1] = target
+    return [Rotation.from_matrix(R).as_quat() for R in out]
 
 
 def validate_goal(pose: Pose, level: int, obj="cube") -> None:

@@ -61,6 +61,39 @@ def test_optimised_path_holds_the_grasp_and_smooths(robot, cube_planner):
                                     res.joints, SLOW_OK.max_joint_step) == ""
 
 
+def test_object_keeps_its_floor_clearance_between_floor_poses(robot, cube_planner):
+    """A 90 degree tilt of the cube from the floor onto the floor: the inner knots keep the lowest corner
+    floor_clearance above the floor (ramped at both ends); without it the optimum scrapes the floor."""
+    from scipy.spatial.transform import Rotation
+
+    from rrc_opt import Goal, State
+
+    h = CUBE.min_height
+    start_q = Rotation.from_euler("z", 0.3).as_quat()
+    goal_q = (Rotation.from_quat(start_q) * Rotation.from_euler("x", np.pi / 2)).as_quat()  # about its own x axis
+    state = State(robot.default_q, np.zeros(9), Pose([0.0, 0.0, h], start_q), CUBE)
+    goal = Goal(Pose([0.0, 0.0, h], goal_q), 4, CUBE)
+    plan = cube_planner.plan(state, goal, PlanOptions(mode="rrt_only", timing=None))
+    assert plan.found and plan.cost <= 0.01
+    g, target = plan.grasp, (goal.pose.position, goal.pose.orientation)
+    lowest = {}
+    for clearance in (SLOW_OK.floor_clearance, 0.0):
+        opts = PlanOptions(optimize=OptOptions(max_time=20.0, floor_clearance=clearance))
+        guess = cube_planner._straight_guess(cube_planner.sampler(opts.grasp), g, state.object_pose, target, opts)
+        res = cube_planner.optimizer(opts.optimize).solve(guess, g.points - g.normals * g.tip_radius, g.active,
+                                                          target, "orientation", 0.002, 0.03)
+        assert res.ok, res.status
+        n = len(res.positions)
+        low = np.array([Pose(p, q).transform(CUBE.corners)[:, 2].min() for p, q in zip(res.positions, res.quaternions)])
+        i = np.arange(n)
+        ramp = clearance * np.minimum(1.0, np.minimum(i, n - 1 - i) / SLOW_OK.floor_ramp)
+        assert np.all(low >= ramp - 1e-6)
+        lowest[clearance] = low[1:-1].min()
+    assert SLOW_OK.floor_clearance > 0.0
+    assert lowest[SLOW_OK.floor_clearance] >= 0.3 * SLOW_OK.floor_clearance  # (ramp knots included)
+    assert lowest[0.0] < 1e-3  # the least-effort path touches the floor on the way
+
+
 def test_ipopt_failure_is_a_status(robot, cube_planner):
     state, goal = problem(CUBE, 3, 1, robot)
     plan = cube_planner.plan(state, goal, PlanOptions(mode="rrt_only", timing=None))

@@ -44,7 +44,9 @@ of the floor (a level-1 goal) and the object is released there; grasps are
 easier to find at the centre. At level 4 the object is first brought to the
 centre resting in the orientation nearest the goal's (yaw and face down for the
 cube, yaw for the cuboid: :func:`~rrc_opt.task.resting_orientation`) unless it
-lies within ``align_tolerance`` (RRC cost) of that already.
+lies within ``align_tolerance`` (RRC cost) of that already, in steps that one
+grasp can make (90 degree tilts and bounded turns about the vertical, each
+planned, carried out and released: :func:`~rrc_opt.task.alignment_steps`).
 
 The reward is the RRC one: minus the sum over all control steps of the
 per-step cost (:func:`~rrc_opt.evaluate_state`).
@@ -67,7 +69,7 @@ from ..grasp.grasp import Grasp
 from ..model.mujoco_scene import MujocoScene, build_scene
 from ..model.trifinger import TriFinger
 from ..planning import Plan, PlanOptions, Planner, goal_cost_function, planner_for
-from ..task import Goal, Pose, State, resting_orientation
+from ..task import Goal, Pose, State, alignment_steps
 from .controller import ControlOptions, GraspController, ObjectReference, rotation_error
 
 __all__ = ["EpisodeOptions", "EpisodeResult", "plan_and_execute"]
@@ -114,7 +116,7 @@ class EpisodeOptions:
     grasp_ramp: float = 0.2
     drop_distance: float = 0.03
     settle_time: float = 1.0
-    max_plans: int = 8
+    max_plans: int = 12
     tip_period: float = 0.15
     tip_gain: float = 0.5
     tip_rotation_gain: float = 0.5
@@ -123,7 +125,7 @@ class EpisodeOptions:
     centre_radius: float | None = 0.06
     align_tolerance: float | None = 0.05
     carry_height: float = 0.015
-    max_preliminary: int = 2
+    max_preliminary: int = 5
 
     def __post_init__(self):
         if not isinstance(self.plan, PlanOptions):
@@ -268,10 +270,11 @@ class _Runner:
         sim = self.sim
         return State(sim.joint_positions().copy(), sim.joint_velocities().copy(), sim.object_pose(), sim.obj)
 
-    def plan(self) -> Plan:
+    def plan(self, preliminary: bool = False) -> Plan:
         k = len(self.plans)
-        # After a set-down for a regrasp, plan straight on (no regrasp after a regrasp).
-        extra = {"regrasp": "never"} if self.set_down else {}
+        # After a set-down for a regrasp, plan straight on (no regrasp after a regrasp); move-to-centre and
+        # align steps are single grasps (on a failure the next plan starts from where the object lies).
+        extra = {"regrasp": "never"} if self.set_down or preliminary else {}
         opts = dataclasses.replace(self.o.plan, seed=self.o.plan.seed + 1000 * k, **extra)
         t = time.perf_counter()
         plan = self.planner.plan(self.state(), self.goal, opts)
@@ -417,13 +420,14 @@ class _Runner:
         if self.preliminary >= self.o.max_preliminary or self.set_down:
             return goal
         if goal.level == 4 and self.o.align_tolerance is not None:
-            face = pose.orientation if obj.long_axis_cost else None  # the cube: yaw and pitch; the cuboid: yaw
-            target = resting_orientation(goal.pose.orientation, obj, face)
-            aligned = Goal(Pose([0.0, 0.0, float(obj.min_height)], target), 4, obj)
-            if goal_cost_function(aligned)(pose.position, pose.orientation) > self.o.align_tolerance:
+            # The cube: face and yaw; the cuboid: yaw. In steps the grasps can make (tilts, turns).
+            steps = alignment_steps(pose.orientation, goal.pose.orientation, obj)
+            centre = [0.0, 0.0, float(obj.min_height)]
+            if steps and goal_cost_function(Goal(Pose(centre, steps[-1]), 4, obj))(
+                    pose.position, pose.orientation) > self.o.align_tolerance:
                 self.preliminary += 1
-                self.log("aligning the object with the goal at the centre")
-                return aligned
+                self.log(f"aligning the object with the goal at the centre ({len(steps)} steps to go)")
+                return Goal(Pose(centre, steps[0]), 4, obj)
         if (self.o.centre_radius is not None and goal.level > 1
                 and math.hypot(pose.position[0], pose.position[1]) > self.o.centre_radius):
             self.preliminary += 1
@@ -438,7 +442,7 @@ class _Runner:
             target = self.preliminary_goal(final_goal)
             centring = target is not final_goal
             self.goal = self.carried(target)
-            plan = self.plan()
+            plan = self.plan(centring)
             self.goal = final_goal
             if plan.status == "at_goal" or (plan.found and plan.stats.get("timing_status") == "no_motion"):
                 if centring:  # close enough to the preliminary goal: on to the goal itself

@@ -6,8 +6,8 @@ start. Constraints at every knot: each active fingertip stays on its contact
 (``tips(q_i) = p_i + R(u_i) c_k``, the grasp is rigid), |u_i| = 1, joint
 limits, a trust region ``|q_i - q_guess_i| <= trust_region`` around the
 initial guess (the collision-free RRT path, or a straight line), a joint step
-bound between consecutive knots, no corner of the object below the floor or
-outside the arena, the centre below the goal height limit; at the last knot the
+bound between consecutive knots, no corner of the object below the floor
+(``floor_clearance`` above it at the inner knots) or outside the arena, the centre below the goal height limit; at the last knot the
 goal region (position within ``eps_position``, orientation within
 ``eps_angle``). Cost: squared joint accelerations of the knot sequence plus
 squared object-pose accelerations, plus ``w_length`` x squared steps (path
@@ -64,6 +64,10 @@ class OptOptions:
         max_iter: IPOPT iterations. max_time: IPOPT wall-time limit [s].
         clearance: margin [m] kept by the lower links beyond their capsules.
         clearance_points: points per lower link for the clearance constraints (0: none).
+        floor_clearance: height [m] the object's lowest corner keeps above the floor at the inner knots,
+            ramped linearly from 0 over the first and the last ``floor_ramp`` knots (the path starts, and
+            may end, on the floor): an object dragged over the floor meets friction the grasp must overcome.
+        floor_ramp: knots of that ramp (>= 1).
     """
 
     knot_spacing: float = 0.03
@@ -77,16 +81,20 @@ class OptOptions:
     max_time: float = 0.3
     clearance: float = 0.003
     clearance_points: int = 7
+    floor_clearance: float = 0.005
+    floor_ramp: int = 3
 
     def __post_init__(self):
         for name in ("knot_spacing", "trust_region", "max_joint_step", "max_time"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise InvalidInputError(f"{name} must be finite and > 0, got {v!r}")
-        for name in ("w_length", "w_goal"):
+        for name in ("w_length", "w_goal", "floor_clearance"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise InvalidInputError(f"{name} must be finite and >= 0, got {v!r}")
+        if isinstance(self.floor_ramp, bool) or int(self.floor_ramp) != self.floor_ramp or self.floor_ramp < 1:
+            raise InvalidInputError(f"floor_ramp must be an integer >= 1, got {self.floor_ramp!r}")
         if not (3 <= self.min_knots <= self.max_knots) or int(self.max_iter) != self.max_iter or self.max_iter < 1:
             raise InvalidInputError(
                 f"need 3 <= min_knots <= max_knots and max_iter >= 1, got {self.min_knots}, {self.max_knots}, {self.max_iter}"
@@ -328,11 +336,16 @@ class TrajectoryOptimizer:
         elif kind == "long_axis":
             rot_bound = 1 - math.cos(eps_angle)
         lbg, ubg = pr.bounds_g(o.max_joint_step, eps_position, rot_bound)
+        lbg = lbg.copy()
+        if o.floor_clearance > 0:  # the object's corners: the clearance ramped up from the start and down to the end
+            i = np.arange(1, n)
+            ramp = o.floor_clearance * np.minimum(1.0, np.minimum(i, n - 1 - i) / o.floor_ramp)
+            rows = np.concatenate([np.full(k, name == "floor") for name, k in pr.parts])
+            lbg[rows] = np.repeat(ramp, 8)
         if self.n_points:  # the floor rows of the clearance points may not be tighter than the guess
             X = np.stack([np.asarray(self._clearance_fn(j)) for j in J[1:]])  # (m, 3, k)
             floor = np.minimum(X[:, 2, :] - self.radius, 0.0)
             rows = np.concatenate([np.full(k, name == "pfloor") for name, k in pr.parts])
-            lbg = lbg.copy()
             lbg[rows] = floor.ravel()
         lo = np.maximum(self.robot.lower, J[1:] - o.trust_region)
         hi = np.minimum(self.robot.upper, J[1:] + o.trust_region)
