@@ -170,7 +170,8 @@ class Plan:
             the final path is the raw one).
         cost: RRC cost of the path's last pose (of ``then``'s last pose for a regrasp plan).
         tolerance: goal region used.
-        stats: grasps tried, nodes, pose checks, wall time per stage [s].
+        stats: grasps tried, nodes, pose checks, wall time per stage [s]; for ``start_infeasible``,
+            ``start_violation`` names the workspace bounds and the start's values.
         via: for a regrasp plan, the pose on the floor the object is set down at; this plan's path ends
             ``via_lift`` above it. None otherwise.
         then: for a regrasp plan, the plan from ``via`` to the goal (with another grasp). None otherwise.
@@ -346,6 +347,10 @@ class Planner:
             start = Pose(start.position + [0.0, 0.0, sink], start.orientation)
             state = State(state.q, state.dq, start, state.obj)
         if not self.object_ok(start.position, start.rotation):
+            C = self.obj.corners @ start.rotation.T + start.position
+            stats["start_violation"] = (f"lowest corner z = {C[:, 2].min():.4f} m (>= 0), corner radius "
+                                        f"{np.sqrt(np.max(C[:, 0] ** 2 + C[:, 1] ** 2)):.4f} m (<= {ARENA_RADIUS}), "
+                                        f"centre z = {start.position[2]:.4f} m (<= {MAX_HEIGHT})")
             return done(Plan("start_infeasible"))
         cost = goal_cost_function(goal)
         if cost(start.position, start.orientation) <= options.tolerance_min:

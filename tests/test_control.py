@@ -377,3 +377,42 @@ def test_cube_regrasp_episode_sets_down_at_the_via_pose_and_goes_on(robot, scene
     assert np.linalg.norm(p[:2] - first.via.position[:2]) < 0.01
     assert abs(p[2] - CUBE.min_height) < 2e-3
     assert res.final_cost < 0.01
+
+
+def test_plans_from_outside_the_workspace_do_not_use_up_the_plans(robot, scene):
+    """The cube starts above the height limit (outside the workspace): that plan fails as start_infeasible
+    and does not count; once the cube has fallen to the floor, the one plan allowed is made."""
+    rng = np.random.default_rng(0)
+    start = sample_initial_pose(CUBE, rng)
+    start = Pose(start.position + [0.0, 0.0, 0.12], start.orientation)
+    goal = sample_goal(1, CUBE, rng)
+    opts = EpisodeOptions(duration=4.0, max_plans=1, **_DETERMINISTIC)
+    res = plan_and_execute(State(robot.default_q, np.zeros(9), start, CUBE), goal, options=opts, sim=scene)
+    statuses = [p.status for p in res.plans]
+    assert statuses[0] == "start_infeasible" and len(statuses) >= 2
+    assert statuses[-1] != "start_infeasible" and statuses.count("start_infeasible") == len(statuses) - 1
+    assert any("outside the workspace" in text for _, text in res.events)
+
+
+def test_cube_level_4_episode_aligns_in_tilts_and_turns(robot, scene):
+    """A start whose down face is not the goal's: the align steps (alignment_steps) tilt the cube over onto
+    the goal's down face one plan at a time, at the centre, before the plan to the goal."""
+    from rrc_opt.task import alignment_steps, resting_orientation
+
+    rng = np.random.default_rng(4)
+    start = sample_initial_pose(CUBE, rng)
+    goal = sample_goal(4, CUBE, rng)
+    steps = alignment_steps(start.orientation, goal.pose.orientation, CUBE)
+    down = lambda q: np.round(Rotation.from_quat(q).inv().apply([0, 0, -1]))  # noqa: E731
+    target = resting_orientation(goal.pose.orientation, CUBE)
+    assert len(steps) >= 2 and not np.all(down(start.orientation) == down(target))
+    res = plan_and_execute(State(robot.default_q, np.zeros(9), start, CUBE), goal,
+                           options=EpisodeOptions(duration=20.0, **_DETERMINISTIC), sim=scene)
+    texts = [text for _, text in res.events]
+    to_go = [int(t.split("(")[1].split()[0]) for t in texts if t.startswith("aligning")]
+    assert to_go[0] == len(steps) and to_go == sorted(to_go, reverse=True) and len(to_go) >= 2
+    # The first plan to the goal itself starts from the cube resting on the goal's down face, at the centre.
+    first = res.plans[len(to_go)]
+    assert np.all(down(first.quaternions[0]) == down(target))
+    assert np.hypot(*first.positions[0][:2]) < 0.03 and abs(first.positions[0][2] - CUBE.min_height) < 2e-3
+    assert "trajectory done; holding" in texts

@@ -261,6 +261,7 @@ def test_start_infeasible_is_a_status(robot, planner):
     state = State(robot.default_q, np.zeros(9), Pose([0.0, 0.0, obj.min_height - 0.01]), obj)
     plan = planner.plan(state, sample_goal(3, obj, 0), PlanOptions())
     assert plan.status == "start_infeasible" and not plan.found
+    assert f"lowest corner z = {-0.01:.4f} m" in plan.stats["start_violation"]
 
 
 def test_goal_cost_function_equals_evaluate_state(planner):

@@ -92,7 +92,8 @@ class EpisodeOptions:
         grasp_ramp: time [s] over which the fingertip forces ramp up (and down when releasing).
         drop_distance: object position error [m] beyond which the object counts as dropped.
         settle_time: longest wait [s] for the object to come to rest after a drop.
-        max_plans: plans per episode at most.
+        max_plans: plans per episode at most (plans from an object outside the workspace, e.g. lying on a
+            fingertip, do not count: the fingers go home and the next plan starts when it has settled).
         tip_period: period [s] of the tip adjustment while holding (0 switches it off).
         tip_gain: share of the remaining position error corrected per adjustment.
         tip_rotation_gain: share of the remaining orientation error corrected per adjustment (level 4 only).
@@ -438,7 +439,8 @@ class _Runner:
     def run(self) -> None:
         q_home = self.sim.joint_positions().copy()
         final_goal = self.goal
-        while len(self.plans) < self.o.max_plans:
+        uncounted = 0  # plans from outside the workspace (they do not count towards max_plans)
+        while len(self.plans) - uncounted < self.o.max_plans:
             target = self.preliminary_goal(final_goal)
             centring = target is not final_goal
             self.goal = self.carried(target)
@@ -451,6 +453,13 @@ class _Runner:
                 self.log("the object lies in the goal region; waiting")
                 if self.wait_released(target):
                     return
+                continue
+            if plan.status == "start_infeasible":  # e.g. lying on a fingertip or against the wall
+                self.log(f"the object lies outside the workspace ({plan.stats.get('start_violation', '')}); "
+                         "fingers home, waiting")
+                uncounted += 1
+                self.release(None, q_home)
+                self.hold(q_home, 0.5)
                 continue
             if not plan.found or plan.trajectory is None:
                 self.log("no executable plan; waiting")
