@@ -342,9 +342,24 @@ class Planner:
             return plan
 
         # A measured object may sink into the floor by a little (soft contacts): plan from it lifted out.
-        sink = -float(np.min((self.obj.corners @ start.rotation.T)[:, 2] + start.position[2]))
-        if 0.0 < sink <= START_SINK_TOLERANCE:
-            start = Pose(start.position + [0.0, 0.0, sink], start.orientation)
+        # ... or reach beyond the arena radius by a little (the simulated wall is a polygon whose vertices lie
+        # outside that radius): plan from it moved in, away from the wall.
+        C = self.obj.corners @ start.rotation.T + start.position
+        sink = -float(np.min(C[:, 2]))
+        far = int(np.argmax(C[:, 0] ** 2 + C[:, 1] ** 2))
+        out = float(np.hypot(C[far, 0], C[far, 1])) - ARENA_RADIUS
+        if 0.0 < sink <= START_SINK_TOLERANCE or 0.0 < out <= START_SINK_TOLERANCE:
+            shift = np.zeros(3)
+            if 0.0 < sink <= START_SINK_TOLERANCE:
+                shift[2] = sink
+            for _ in range(20 if 0.0 < out <= START_SINK_TOLERANCE else 0):  # each time the farthest corner in
+                D = C[:, :2] + shift[:2]
+                r = np.hypot(D[:, 0], D[:, 1])
+                far = int(np.argmax(r))
+                if r[far] <= ARENA_RADIUS:
+                    break
+                shift[:2] -= (r[far] - ARENA_RADIUS + 1e-7) * D[far] / r[far]
+            start = Pose(start.position + shift, start.orientation)
             state = State(state.q, state.dq, start, state.obj)
         if not self.object_ok(start.position, start.rotation):
             C = self.obj.corners @ start.rotation.T + start.position
@@ -746,8 +761,9 @@ SPIN_STEP = math.radians(30.0)
 """Step [rad] of the cuboid's level-4 goal targets about its long axis (see ``Planner._goal_targets``)."""
 
 START_SINK_TOLERANCE = 0.002
-"""How far [m] the object's lowest corner may be below the floor at the start; the plan starts from the
-object lifted out of the floor by that much."""
+"""How far [m] the object's lowest corner may be below the floor, and its farthest corner beyond
+:data:`~rrc_opt.task.ARENA_RADIUS`, at the start (a measured pose in soft contact); the plan starts from the
+object lifted out of the floor, and moved in from the wall, by that much."""
 
 _PLANNER_CACHE: dict = {}
 

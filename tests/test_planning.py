@@ -292,3 +292,35 @@ def test_plan_rejects_wrong_object(robot):
     state = State(robot.default_q, np.zeros(9), Pose([0, 0, 0.01]), CUBOID)
     with pytest.raises(InvalidInputError):
         p.plan(state, sample_goal(1, CUBOID, 0))
+
+
+@pytest.mark.parametrize("beyond, ok", [(0.0015, True), (0.003, False)])
+def test_start_touching_the_wall_is_moved_in_by_a_little(robot, planner, beyond, ok):
+    """A measured start whose farthest corner lies up to START_SINK_TOLERANCE beyond the arena radius (the
+    simulated wall is a polygon) is planned from the object moved in by that much; farther out, the start
+    is infeasible."""
+    from rrc_opt.planning import START_SINK_TOLERANCE
+
+    obj = planner.obj
+    h = obj.half_size
+    assert (beyond < START_SINK_TOLERANCE) == ok
+    # Resting, long side along y, at +x: the corners (x + h0, +-h1) lie at the arena radius plus `beyond`.
+    x = np.sqrt((ARENA_RADIUS + beyond) ** 2 - h[1] ** 2) - h[0]
+    start = Pose([x, 0.0, obj.min_height], Rotation.from_euler("x", 0.0).as_quat())
+    if obj.long_axis_cost:
+        start = Pose([x, 0.0, obj.min_height], Rotation.from_euler("y", np.pi / 2).as_quat())  # on a long face
+    corners = start.transform(obj.corners)
+    assert np.hypot(corners[:, 0], corners[:, 1]).max() == pytest.approx(ARENA_RADIUS + beyond, abs=1e-9)
+    goal = Goal(Pose([x - 0.05, 0.0, 0.05], start.orientation), 2, obj)
+    plan = planner.plan(State(robot.default_q, np.zeros(9), start, obj), goal, PlanOptions(mode="rrt_only", timing=None))
+    if not ok:
+        assert plan.status == "start_infeasible" and "corner radius" in plan.stats["start_violation"]
+        return
+    assert plan.status != "start_infeasible"
+    if obj.long_axis_cost:  # (no grasp reaches the cuboid lying along the wall: the start check is what counts)
+        return
+    assert plan.found
+    first = Pose(plan.positions[0], plan.quaternions[0])
+    c = first.transform(obj.corners)
+    assert np.hypot(c[:, 0], c[:, 1]).max() <= ARENA_RADIUS + 1e-9
+    assert np.linalg.norm(first.position - start.position) <= 1.5 * beyond

@@ -427,7 +427,8 @@ class _Runner:
             if steps and goal_cost_function(Goal(Pose(centre, steps[-1]), 4, obj))(
                     pose.position, pose.orientation) > self.o.align_tolerance:
                 self.preliminary += 1
-                self.log(f"aligning the object with the goal at the centre ({len(steps)} steps to go)")
+                self.log(f"aligning the object with the goal at the centre ({len(steps)} step"
+                         f"{'s' if len(steps) > 1 else ''} to go)")
                 return Goal(Pose(centre, steps[0]), 4, obj)
         if (self.o.centre_radius is not None and goal.level > 1
                 and math.hypot(pose.position[0], pose.position[1]) > self.o.centre_radius):
