@@ -12,8 +12,8 @@ the bounding-sphere radius so that no corner can reach below the floor.
 
 from __future__ import annotations
 
-import math
 import json
+import math
 import os
 from dataclasses import dataclass
 
@@ -343,10 +343,10 @@ def alignment_steps(orientation, goal_orientation, obj="cube", max_yaw: float | 
 
     Each step is a 90 degree tilt about a horizontal axis of the object (a neighbouring face goes down;
     the cube only) or a turn about the vertical of at most ``max_yaw`` [rad] (None: the object's
-    :data:`ALIGN_MAX_YAW`); in-hand turns beyond these are rare to find. The target is
-    :func:`resting_orientation` of the goal (face and yaw for the cube; yaw only for the cuboid, which
-    keeps its face down). ``orientation`` is
-    first snapped to the nearest resting orientation.
+    :data:`ALIGN_MAX_YAW`, the cube's for other objects); in-hand turns beyond these are rare to find.
+    The target is :func:`resting_orientation` of the goal (face and yaw for the cube; yaw only for the
+    cuboid, which keeps its face down). ``orientation`` is first snapped to the nearest resting
+    orientation. The search runs breadth-first over up to three tilts.
 
     Returns:
         The orientations after each step, the target last; fewest steps (ties: the smaller total turn

@@ -7,11 +7,12 @@ start. Constraints at every knot: each active fingertip stays on its contact
 limits, a trust region ``|q_i - q_guess_i| <= trust_region`` around the
 initial guess (the collision-free RRT path, or a straight line), a joint step
 bound between consecutive knots, no corner of the object below the floor
-(``floor_clearance`` above it at the inner knots) or outside the arena, the centre below the goal height limit; at the last knot the
-goal region (position within ``eps_position``, orientation within
-``eps_angle``). Cost: squared joint accelerations of the knot sequence plus
-squared object-pose accelerations, plus ``w_length`` x squared steps (path
-length) and ``w_goal`` x the squared distance of the end to the goal.
+(``floor_clearance`` above it at the inner knots) or outside the arena, the
+centre below the goal height limit; at the last knot the goal region (position
+within ``eps_position``, orientation within ``eps_angle``). Cost: squared joint
+accelerations of the knot sequence plus squared object-pose accelerations, plus
+``w_length`` x squared steps (path length) and ``w_goal`` x the squared
+distance of the end to the goal.
 
 Clearance: points along each finger's lower-link capsule (``clearance_points``
 per link, with the capsule radius plus ``clearance``) stay above the floor and
