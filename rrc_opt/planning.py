@@ -346,19 +346,18 @@ class Planner:
         # outside that radius): plan from it moved in, away from the wall.
         C = self.obj.corners @ start.rotation.T + start.position
         sink = -float(np.min(C[:, 2]))
-        far = int(np.argmax(C[:, 0] ** 2 + C[:, 1] ** 2))
-        out = float(np.hypot(C[far, 0], C[far, 1])) - ARENA_RADIUS
-        if 0.0 < sink <= START_SINK_TOLERANCE or 0.0 < out <= START_SINK_TOLERANCE:
-            shift = np.zeros(3)
-            if 0.0 < sink <= START_SINK_TOLERANCE:
-                shift[2] = sink
-            for _ in range(20 if 0.0 < out <= START_SINK_TOLERANCE else 0):  # each time the farthest corner in
-                D = C[:, :2] + shift[:2]
-                r = np.hypot(D[:, 0], D[:, 1])
-                far = int(np.argmax(r))
-                if r[far] <= ARENA_RADIUS:
-                    break
-                shift[:2] -= (r[far] - ARENA_RADIUS + 1e-7) * D[far] / r[far]
+        out = float(np.sqrt(np.max(C[:, 0] ** 2 + C[:, 1] ** 2))) - ARENA_RADIUS
+        shift = np.zeros(3)
+        if 0.0 < sink <= START_SINK_TOLERANCE:
+            shift[2] = sink
+        for _ in range(20 if 0.0 < out <= START_SINK_TOLERANCE else 0):  # the farthest corner in, in turn
+            D = C[:, :2] + shift[:2]
+            r = np.hypot(D[:, 0], D[:, 1])
+            far = int(np.argmax(r))
+            if r[far] <= ARENA_RADIUS:
+                break
+            shift[:2] -= (r[far] - ARENA_RADIUS + 1e-7) * D[far] / r[far]
+        if shift.any():
             start = Pose(start.position + shift, start.orientation)
             state = State(state.q, state.dq, start, state.obj)
         if not self.object_ok(start.position, start.rotation):

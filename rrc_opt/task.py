@@ -375,7 +375,7 @@ def alignment_steps(orientation, goal_orientation, obj="cube", max_yaw: float | 
 
     best = None
     frontier = [(here, [])]
-    for depth in range(0 if obj.long_axis_cost else 4):  # two tilts reach any face; three vary the yaw
+    for depth in range(1 if obj.long_axis_cost else 4):  # two tilts reach any face; three vary the yaw
         nxt = []
         for M, seq in frontier:
             yaw = yaw_to_target(M)
@@ -386,9 +386,6 @@ def alignment_steps(orientation, goal_orientation, obj="cube", max_yaw: float | 
                     best = (key, seq, M, yaw, turns)
             nxt += [(T, seq + [T]) for T in tilts(M)]
         frontier = nxt
-    if obj.long_axis_cost:
-        yaw = yaw_to_target(here)
-        best = (None, [], here, yaw, math.ceil(abs(yaw) / max_yaw - 1e-9))
     _, seq, M, yaw, turns = best
     out = list(seq)
     for k in range(1, turns + 1):
