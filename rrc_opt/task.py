@@ -375,7 +375,8 @@ def alignment_steps(orientation, goal_orientation, obj="cube", max_yaw: float | 
 
     best = None
     frontier = [(here, [])]
-    for depth in range(1 if obj.long_axis_cost else 4):  # two tilts reach any face; three vary the yaw
+    max_tilts = 0 if obj.long_axis_cost else 3  # two tilts reach any face; three vary the yaw
+    for depth in range(max_tilts + 1):
         nxt = []
         for M, seq in frontier:
             yaw = yaw_to_target(M)
@@ -384,10 +385,10 @@ def alignment_steps(orientation, goal_orientation, obj="cube", max_yaw: float | 
                 key = (depth + turns, round(abs(yaw), 9), depth)
                 if best is None or key < best[0]:
                     best = (key, seq, M, yaw, turns)
-            nxt += [(T, seq + [T]) for T in tilts(M)]
+            if depth < max_tilts:
+                nxt += [(T, seq + [T]) for T in tilts(M)]
         frontier = nxt
-    _, seq, M, yaw, turns = best
-    out = list(seq)
+    _, out, M, yaw, turns = best
     for k in range(1, turns + 1):
         out.append(Rotation.from_euler("z", yaw * k / turns).as_matrix() @ M)
     if out:
