@@ -15,7 +15,7 @@ from scipy.spatial.transform import Rotation
 
 from rrc_opt import Pose, State, TriFinger, sample_goal
 from rrc_opt.model.objects import get_object
-from rrc_opt.task import resting_orientation
+from rrc_opt.planning.alignment import resting_orientation
 
 
 def problems(obj, level: int, n: int, seed0: int = 0, pitch_align: bool | None = None):

@@ -9,7 +9,8 @@ import logging
 from .errors import InvalidInputError, ModelError, RrcOptError
 from .model.objects import CUBE, CUBOID, ObjectSpec
 from .model.trifinger import TriFinger
-from .task import Goal, Pose, State, evaluate_state, sample_goal, sample_initial_pose, validate_goal
+from .geometry import Pose
+from .task import Goal, State, evaluate_state, sample_goal, sample_initial_pose, validate_goal
 
 logging.getLogger(__name__).addHandler(logging.NullHandler())
 

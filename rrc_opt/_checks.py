@@ -68,3 +68,12 @@ def number(value, name: str, *, low: float = 0.0, strict: bool = False) -> float
 
 def _fmt(shape: tuple) -> str:
     return "(" + ", ".join("n" if s == -1 else str(s) for s in shape) + ("," if len(shape) == 1 else "") + ")"
+
+
+def as_rng(rng: object) -> np.random.Generator:
+    """Return ``rng`` as a generator: a ``numpy.random.Generator`` passes through, an int seeds a new one."""
+    if isinstance(rng, np.random.Generator):
+        return rng
+    if isinstance(rng, (int, np.integer)) and not isinstance(rng, bool):
+        return np.random.default_rng(int(rng))
+    raise InvalidInputError(f"rng must be a numpy.random.Generator or an int seed, got {rng!r}")

@@ -1,4 +1,4 @@
-"""The RRC 2020 task: poses, goals, robot state, goal sampling and the reward.
+"""The RRC 2020 task: goals, robot state, goal sampling and the reward.
 
 Conventions: SI units; quaternions are (x, y, z, w) as in scipy and the RRC tools;
 the world frame has its origin at the arena centre on the floor, z up.
@@ -16,13 +16,17 @@ import json
 import math
 import os
 from dataclasses import dataclass
+from typing import Any, Callable
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.spatial.transform import Rotation
 
-from ._checks import as_array, unit_quaternion
+from ._checks import as_array, as_rng, unit_quaternion
 from .errors import InvalidInputError
+from .geometry import Pose, quat_to_matrix, rotation_angle, yaw_quat
 from .model.objects import CUBE, ObjectSpec, get_object
+from .workspace import ARENA_RADIUS, MAX_HEIGHT, workspace_violation
 
 __all__ = [
     "ARENA_RADIUS",
@@ -35,96 +39,16 @@ __all__ = [
     "sample_initial_pose",
     "validate_goal",
     "evaluate_state",
-    "as_rng",
-    "quat_to_matrix",
-    "resting_orientation",
-    "alignment_steps",
-    "ALIGN_MAX_YAW",
+    "goal_cost",
+    "orientation_error",
+    "resting_faces",
+    "bounding_radius",
+    "LEVELS",
 ]
 
-ARENA_RADIUS = 0.195
-"""Radius of the arena's inner wall around the origin [m]."""
-MAX_HEIGHT = 0.1
-"""Highest goal height of the object's centre [m]."""
 EPISODE_STEPS = 120_000
 """Control steps of an episode at 1 kHz (two minutes)."""
 LEVELS = (1, 2, 3, 4)
-_TOL = 1e-6
-
-
-def quat_to_matrix(q) -> np.ndarray:
-    """(3, 3) rotation matrix of the unit quaternion ``q`` = (x, y, z, w)."""
-    x, y, z, w = (float(v) for v in q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
-def as_rng(rng) -> np.random.Generator:
-    """Return ``rng`` as a generator: a ``numpy.random.Generator`` passes through, an int seeds a new one."""
-    if isinstance(rng, np.random.Generator):
-        return rng
-    if isinstance(rng, (int, np.integer)) and not isinstance(rng, bool):
-        return np.random.default_rng(int(rng))
-    raise InvalidInputError(f"rng must be a numpy.random.Generator or an int seed, got {rng!r}")
-
-
-@dataclass(frozen=True, eq=False)
-class Pose:
-    """A rigid transform: position (3,) [m] and unit quaternion orientation (4,) as (x, y, z, w)."""
-
-    position: np.ndarray
-    orientation: np.ndarray = (0.0, 0.0, 0.0, 1.0)
-
-    def __post_init__(self):
-        p = as_array(self.position, (3,), "position").copy()
-        q = unit_quaternion(self.orientation, "orientation")
-        p.setflags(write=False)
-        q.setflags(write=False)
-        object.__setattr__(self, "position", p)
-        object.__setattr__(self, "orientation", q)
-        object.__setattr__(self, "_R", None)
-
-    @property
-    def rotation(self) -> np.ndarray:
-        """(3, 3) rotation matrix (read-only, computed once)."""
-        if self._R is None:
-            R = quat_to_matrix(self.orientation)
-            R.setflags(write=False)
-            object.__setattr__(self, "_R", R)
-        return self._R
-
-    def matrix(self) -> np.ndarray:
-        """(4, 4) homogeneous transform."""
-        T = np.eye(4)
-        T[:3, :3] = self.rotation
-        T[:3, 3] = self.position
-        return T
-
-    @classmethod
-    def from_matrix(cls, T) -> "Pose":
-        """Build from a (4, 4) homogeneous transform."""
-        T = as_array(T, (4, 4), "T")
-        return cls(T[:3, 3], Rotation.from_matrix(T[:3, :3]).as_quat())
-
-    def transform(self, points) -> np.ndarray:
-        """Map (k, 3) (or (3,)) points from this pose's frame to the parent frame."""
-        pts = np.asarray(points, dtype=float)
-        return pts @ self.rotation.T + self.position
-
-    def __eq__(self, other):
-        return (
-            isinstance(other, Pose)
-            and np.array_equal(self.position, other.position)
-            and np.array_equal(self.orientation, other.orientation)
-        )
-
-    def __repr__(self):
-        return f"Pose(position={np.round(self.position, 5).tolist()}, orientation={np.round(self.orientation, 5).tolist()})"
 
 
 @dataclass(frozen=True)
@@ -191,13 +115,13 @@ class State:
         q: (9,) joint positions [rad], finger 0, 120, 240; upper, middle, lower joint each.
         dq: (9,) joint velocities [rad/s].
         object_pose: pose of the object's centre in the world frame.
-        obj: the object being manipulated.
+        obj: the object being manipulated (an :class:`~rrc_opt.ObjectSpec`, or its name).
     """
 
     q: np.ndarray
     dq: np.ndarray
     object_pose: Pose
-    obj: ObjectSpec = CUBE
+    obj: ObjectSpec
 
     def __post_init__(self):
         q = as_array(self.q, (9,), "q").copy()
@@ -226,10 +150,6 @@ def _random_xy(obj: ObjectSpec, rng: np.random.Generator) -> np.ndarray:
     r = (ARENA_RADIUS - bounding_radius(obj)) * np.sqrt(rng.uniform())
     theta = rng.uniform(0.0, 2.0 * np.pi)
     return np.array([r * np.cos(theta), r * np.sin(theta)])
-
-
-def _yaw_quat(yaw: float) -> np.ndarray:
-    return np.array([0.0, 0.0, np.sin(yaw / 2.0), np.cos(yaw / 2.0)])
 
 
 def sample_goal(level: int, obj="cube", rng=0) -> Goal:
@@ -263,7 +183,7 @@ def sample_goal(level: int, obj="cube", rng=0) -> Goal:
     if level == 4:
         quat = Rotation.random(random_state=rng).as_quat()
     else:
-        quat = _yaw_quat(rng.uniform(0.0, 2.0 * np.pi))
+        quat = yaw_quat(rng.uniform(0.0, 2.0 * np.pi))
     return Goal(Pose(pos, quat), level, obj)
 
 
@@ -278,180 +198,90 @@ _FACE_UP = (
 )
 
 
-def sample_initial_pose(obj="cube", rng=0) -> Pose:
+def resting_faces(obj: ObjectSpec | str = "cube") -> tuple[list[Rotation], float]:
+    """The rotations that rest ``obj`` on one of its largest faces (any face for the cube, the four long
+    faces for the cuboid, never a 2 x 2 cm end), and the centre height [m] when resting so."""
+    obj = get_object(obj)
+    # Centre height when resting in each orientation: the rotated half-extent along world z.
+    heights = np.array([np.abs(r.apply(np.diag(obj.half_size))[:, 2]).max() for r in _FACE_UP])
+    low = float(heights.min())
+    return [_FACE_UP[i] for i in np.flatnonzero(heights <= low + 1e-12)], low
+
+
+def sample_initial_pose(obj: ObjectSpec | str = "cube", rng: np.random.Generator | int = 0) -> Pose:
     """Sample an initial object pose resting on the floor with a random face up and random yaw.
 
     The position is drawn like a level-1 goal. The object rests on one of its
-    largest faces: any face for the cube, one of the four long faces for the
-    cuboid (never on a 2 x 2 cm end).
+    largest faces (:func:`resting_faces`).
     """
     obj = get_object(obj)
-    rng = as_rng(rng)
-    xy = _random_xy(obj, rng)
-    # Centre height when resting in each orientation: the rotated half-extent along world z.
-    heights = np.array([np.abs(r.apply(np.diag(obj.half_size))[:, 2]).max() for r in _FACE_UP])
-    allowed = np.flatnonzero(heights <= heights.min() + 1e-12)
-    face = _FACE_UP[allowed[rng.integers(len(allowed))]]
-    rot = Rotation.from_euler("z", rng.uniform(0.0, 2.0 * np.pi)) * face
-    return Pose(np.array([xy[0], xy[1], heights.min()]), rot.as_quat())
+    gen = as_rng(rng)
+    xy = _random_xy(obj, gen)
+    faces, height = resting_faces(obj)
+    face = faces[int(gen.integers(len(faces)))]
+    rot = Rotation.from_euler("z", gen.uniform(0.0, 2.0 * np.pi)) * face
+    return Pose(np.array([xy[0], xy[1], height]), rot.as_quat())
 
 
-def resting_orientation(goal_orientation, obj="cube", start_orientation=None) -> np.ndarray:
-    """The orientation (x, y, z, w) resting on the floor that is nearest to ``goal_orientation``.
-
-    The object rests on one of its largest faces (see :func:`sample_initial_pose`)
-    turned about the vertical. With ``start_orientation`` given, the face that is
-    down in it stays down and only the yaw is chosen (the align-yaw motion);
-    without, the face is chosen too (align-yaw and align-pitch). Nearest as the
-    level-4 cost measures it: by the rotation angle, the closed-form maximiser of
-    ``trace(R_goal^T R_z(yaw) F)``; for an object whose cost compares only the long
-    (y) axis, by the angle between the long axes (the yaw that turns the long axis
-    towards the goal's), ties (a vertical goal axis) broken by the rotation angle.
+def validate_goal(pose: Pose, level: int, obj: ObjectSpec | str = "cube") -> None:
+    """Check that ``pose`` is a valid goal for ``obj`` at ``level``: in the workspace
+    (:func:`~rrc_opt.workspace.workspace_violation`: every corner inside the arena circle of radius
+    :data:`ARENA_RADIUS`, none below the floor, the centre no higher than :data:`MAX_HEIGHT`).
+    Raises :class:`InvalidInputError` naming the violated bounds.
     """
-    obj = get_object(obj)
-    Rg = quat_to_matrix(unit_quaternion(goal_orientation, "goal_orientation"))
-    if start_orientation is not None:
-        Rs = quat_to_matrix(unit_quaternion(start_orientation, "start_orientation"))
-        faces = [Rs]
-    else:
-        heights = np.array([np.abs(r.apply(np.diag(obj.half_size))[:, 2]).max() for r in _FACE_UP])
-        faces = [_FACE_UP[i].as_matrix() for i in np.flatnonzero(heights <= heights.min() + 1e-12)]
-    g = Rg[:, 1]
-    best, best_key = None, None
-    for F in faces:
-        M = F @ Rg.T
-        yaw = np.arctan2(M[0, 1] - M[1, 0], M[0, 0] + M[1, 1])
-        v = F[:, 1]
-        if obj.long_axis_cost and math.hypot(v[0], v[1]) > 1e-9 and math.hypot(g[0], g[1]) > 1e-9:
-            yaw = np.arctan2(g[1], g[0]) - np.arctan2(v[1], v[0])
-        R = Rotation.from_euler("z", yaw).as_matrix() @ F
-        key = (round(float(R[:, 1] @ g), 9) if obj.long_axis_cost else 0.0, float(np.trace(Rg.T @ R)))
-        if best_key is None or key > best_key:
-            best, best_key = R, key
-    return Rotation.from_matrix(best).as_quat()
+    _check_level(level)
+    spec = get_object(obj)
+    if not isinstance(pose, Pose):
+        raise InvalidInputError(f"pose must be a Pose, got {type(pose).__name__}")
+    violation = workspace_violation(spec.corners, pose)
+    if violation:
+        raise InvalidInputError(f"goal pose {pose!r} for the {spec.name} is outside the workspace: {violation}")
 
 
-ALIGN_MAX_YAW = {"cube": math.radians(45.0), "cuboid": math.radians(90.0)}
-"""Default largest turn about the vertical [rad] of one step of :func:`alignment_steps`, per object: the
-grasp planner finds the cube's in-hand turns about the vertical reliably up to about 45 degrees, the
-cuboid's (whose cost ignores the spin about its long axis) up to about 135 degrees."""
-
-
-def alignment_steps(orientation, goal_orientation, obj="cube", max_yaw: float | None = None) -> list:
-    """Resting orientations (x, y, z, w) that take the object from ``orientation`` to the resting
-    orientation nearest ``goal_orientation``, one grasp at a time (the align-yaw and align-pitch motions).
-
-    Each step is a 90 degree tilt about a horizontal axis of the object (a neighbouring face goes down;
-    the cube only) or a turn about the vertical of at most ``max_yaw`` [rad] (None: the object's
-    :data:`ALIGN_MAX_YAW`, the cube's for other objects); in-hand turns beyond these are rare to find.
-    The target is :func:`resting_orientation` of the goal (face and yaw for the cube; yaw only for the
-    cuboid, which keeps its face down). ``orientation`` is first snapped to the nearest resting
-    orientation. The search runs breadth-first over up to three tilts.
-
-    Returns:
-        The orientations after each step, the target last; fewest steps (ties: the smaller total turn
-        about the vertical, then fewer tilts). Empty when the object rests in the target already.
-    """
-    obj = get_object(obj)
-    if max_yaw is None:
-        max_yaw = ALIGN_MAX_YAW.get(obj.name, ALIGN_MAX_YAW["cube"])
-    if isinstance(max_yaw, bool) or not (isinstance(max_yaw, (int, float)) and math.isfinite(max_yaw)
-                                         and 0.0 < max_yaw <= math.pi):
-        raise InvalidInputError(f"max_yaw must lie in (0, pi] rad, got {max_yaw!r}")
-    here = quat_to_matrix(resting_orientation(orientation, obj))
-    face = None if not obj.long_axis_cost else Rotation.from_matrix(here).as_quat()
-    target = quat_to_matrix(resting_orientation(goal_orientation, obj, face))
-
-    def yaw_to_target(M):  # the turn about the vertical from M to the target, or None (another face down)
-        D = target @ M.T
-        return math.atan2(D[1, 0], D[0, 0]) if D[2, 2] > math.cos(math.radians(1.0)) else None
-
-    def tilts(M):  # 90 degree turns about the object's horizontal axes
-        for i in range(3):
-            a = M[:, i]
-            if abs(a[2]) < 1e-6:
-                for sign in (1.0, -1.0):
-                    yield Rotation.from_rotvec(sign * math.pi / 2 * a / np.linalg.norm(a)).as_matrix() @ M
-
-    best = None
-    frontier = [(here, [])]
-    max_tilts = 0 if obj.long_axis_cost else 3  # two tilts reach any face; three vary the yaw
-    for depth in range(max_tilts + 1):
-        nxt = []
-        for M, seq in frontier:
-            yaw = yaw_to_target(M)
-            if yaw is not None:
-                turns = math.ceil(abs(yaw) / max_yaw - 1e-9)
-                key = (depth + turns, round(abs(yaw), 9), depth)
-                if best is None or key < best[0]:
-                    best = (key, seq, M, yaw, turns)
-            if depth < max_tilts:
-                nxt += [(T, seq + [T]) for T in tilts(M)]
-        frontier = nxt
-    _, out, M, yaw, turns = best
-    for k in range(1, turns + 1):
-        out.append(Rotation.from_euler("z", yaw * k / turns).as_matrix() @ M)
-    if out:
-        out[-1] = target
-    return [Rotation.from_matrix(R).as_quat() for R in out]
-
-
-def validate_goal(pose: Pose, level: int, obj="cube") -> None:
-    """Check that ``pose`` is a valid goal for ``obj`` at ``level``.
-
-    A valid goal has every corner of the object inside the arena circle
-    (radius :data:`ARENA_RADIUS`), no corner below the floor and the centre no
-    higher than :data:`MAX_HEIGHT`. Raises :class:`InvalidInputError` naming the
-    violated bound.
-    """
-    level = _check_level(level)
-    obj = get_object(obj)
-    corners = pose.transform(obj.corners)
-    r = float(np.max(np.hypot(corners[:, 0], corners[:, 1])))
-    if r > ARENA_RADIUS + _TOL:
-        raise InvalidInputError(
-            f"goal position {pose.position.tolist()} puts a corner of the {obj.name} at radius {r:.4f} m, "
-            f"outside the arena (radius <= {ARENA_RADIUS} m)"
-        )
-    zmin = float(corners[:, 2].min())
-    if zmin < -_TOL:
-        raise InvalidInputError(
-            f"goal pose {pose!r} puts a corner of the {obj.name} at z = {zmin:.4f} m, below the floor (z >= 0)"
-        )
-    if pose.position[2] > MAX_HEIGHT + _TOL:
-        raise InvalidInputError(
-            f"goal height {pose.position[2]:.4f} m is above the highest goal (z <= {MAX_HEIGHT} m)"
-        )
-
-
-def evaluate_state(goal: Goal, pose: Pose) -> float:
-    """The RRC per-step cost of the object at ``pose`` for ``goal`` (0 at the goal; reward = -cost).
+def goal_cost(goal: Goal) -> Callable[[ArrayLike, ArrayLike], float]:
+    """A fast ``cost(position (3,), quaternion (4,)) -> float``: the RRC per-step cost of the object at that
+    pose for ``goal`` (0 at the goal; reward = -cost).
 
     Position part: ``(|dxy| / (2 * ARENA_RADIUS) + |dz| / MAX_HEIGHT) / 2``.
-    Levels 1-3 return the position part. Level 4 returns
-    ``(position + angle / pi) / 2``, where ``angle`` is the rotation angle between
-    the actual and the goal orientation for the cube, and the angle between the
-    long (y) axes for the cuboid.
+    Levels 1-3 return the position part. Level 4 returns ``(position + angle / pi) / 2``, where ``angle``
+    is the rotation angle between the actual and the goal orientation for the cube, and the angle between
+    the long (y) axes for the cuboid (:func:`orientation_error`).
     """
     if not isinstance(goal, Goal):
         raise InvalidInputError(f"goal must be a Goal, got {type(goal).__name__}")
+    gx, gy, gz = (float(v) for v in goal.pose.position)
+    gq = goal.pose.orientation
+    level4, long_axis = goal.level == 4, goal.obj.long_axis_cost
+    ax, ay, az = (float(v) for v in goal.pose.rotation[:, 1])
+
+    def cost(p: ArrayLike, q: ArrayLike) -> float:
+        x, y, z = (float(v) for v in np.asarray(p).reshape(3))
+        pos = (math.hypot(x - gx, y - gy) / (2 * ARENA_RADIUS) + abs(z - gz) / MAX_HEIGHT) / 2.0
+        if not level4:
+            return pos
+        if long_axis:
+            qx, qy, qz, qw = (float(v) for v in np.asarray(q).reshape(4))
+            c = 2 * (qx * qy - qz * qw) * ax + (1 - 2 * (qx * qx + qz * qz)) * ay + 2 * (qy * qz + qx * qw) * az
+            ang = math.acos(max(-1.0, min(1.0, c)))
+        else:
+            ang = float(rotation_angle(q, gq))
+        return (pos + ang / math.pi) / 2.0
+
+    return cost
+
+
+def evaluate_state(goal: Goal, pose: Pose) -> float:
+    """The RRC per-step cost of the object at ``pose`` for ``goal`` (see :func:`goal_cost`)."""
     if not isinstance(pose, Pose):
         raise InvalidInputError(f"pose must be a Pose, got {type(pose).__name__}")
-    d = pose.position - goal.pose.position
-    position_error = (np.hypot(d[0], d[1]) / (2.0 * ARENA_RADIUS) + abs(d[2]) / MAX_HEIGHT) / 2.0
-    if goal.level != 4:
-        return float(position_error)
-    return float((position_error + orientation_error(goal, pose.orientation)) / 2.0)
+    return goal_cost(goal)(pose.position, pose.orientation)
 
 
-def orientation_error(goal: Goal, orientation) -> float:
+def orientation_error(goal: Goal, orientation: ArrayLike) -> float:
     """Orientation part of the level-4 cost, in [0, 1]: angle / pi (long-axis angle for the cuboid)."""
-    actual = Rotation.from_quat(orientation)
-    target = Rotation.from_quat(goal.pose.orientation)
+    q = unit_quaternion(orientation, "orientation")
     if goal.obj.long_axis_cost:
-        a = actual.apply([0.0, 1.0, 0.0])
-        b = target.apply([0.0, 1.0, 0.0])
-        angle = np.arccos(np.clip(np.dot(a, b), -1.0, 1.0))
+        angle = math.acos(max(-1.0, min(1.0, float(quat_to_matrix(q)[:, 1] @ goal.pose.rotation[:, 1]))))
     else:
-        angle = (target.inv() * actual).magnitude()
-    return float(angle / np.pi)
+        angle = float(rotation_angle(q, goal.pose.orientation))
+    return angle / math.pi

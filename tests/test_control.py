@@ -9,7 +9,8 @@ from scipy.spatial.transform import Rotation
 
 from rrc_opt import CUBE, CUBOID, InvalidInputError, Pose, State, sample_goal, sample_initial_pose
 from rrc_opt.control import ControlOptions, EpisodeOptions, GraspController, plan_and_execute
-from rrc_opt.control.controller import GRAVITY, ObjectReference, rotation_error
+from rrc_opt.control.controller import GRAVITY, ObjectReference
+from rrc_opt.geometry import rotation_error
 from rrc_opt.control.episode import orientation_correction
 from rrc_opt.grasp.sampler import GraspSampler
 from rrc_opt.model.collision import CollisionModel
@@ -397,7 +398,7 @@ def test_plans_from_outside_the_workspace_do_not_use_up_the_plans(robot, scene):
 def test_cube_level_4_episode_aligns_in_tilts_and_turns(robot, scene):
     """A start whose down face is not the goal's: the align steps (alignment_steps) tilt the cube over onto
     the goal's down face one plan at a time, at the centre, before the plan to the goal."""
-    from rrc_opt.task import alignment_steps, resting_orientation
+    from rrc_opt.planning.alignment import alignment_steps, resting_orientation
 
     rng = np.random.default_rng(4)
     start = sample_initial_pose(CUBE, rng)

@@ -8,7 +8,7 @@ from scipy.spatial.transform import Rotation
 from rrc_opt import CUBE, CUBOID, InvalidInputError, Pose, sample_goal, sample_initial_pose
 from rrc_opt.grasp.grasp import Grasp, contacts_from_fingertips, pinch_turn_ok
 from rrc_opt.grasp.sampler import GraspOptions, GraspSampler, axis_contacts, heuristic_contacts, pinch_holds
-from rrc_opt.task import ARENA_RADIUS
+from rrc_opt.workspace import ARENA_RADIUS
 
 from test_forces import qp_data
 from verify import box_distance, force_closure_lp, squeeze_lp, verify_grasp_at
@@ -128,7 +128,7 @@ def test_reachable_pool_and_sets_agree_with_per_point_checks(robot, sampler):
                 ok = True
                 for pose in (start, goal):
                     tip = pose.rotation @ (pts[j] + outward[j] * sampler.tip_radius) + pose.position
-                    ok &= bool(robot.ik_finger(k, tip).success) and tip[2] >= zmin
+                    ok &= bool(robot.ik_finger(k, tip).found) and tip[2] >= zmin
                 assert reached[j, k] == ok, (j, k)
             expect = pinch_holds(pts[j], -outward[j], -pts[j], outward[j], obj.friction) and pinch_turn_ok(
                 pts[j] / np.linalg.norm(pts[j]), start.orientation, goal.orientation)

@@ -13,7 +13,7 @@ from rrc_opt.model.mujoco_scene import (
 )
 from rrc_opt.model.objects import CUBE, CUBOID
 from rrc_opt.model.trifinger import TriFinger, package_dir
-from rrc_opt.task import Pose
+from rrc_opt.geometry import Pose
 
 # Measured: positions agree to ~1e-16 m and gravity torques to ~1e-16 N m (MuJoCo fuses the
 # tip link into the lower link, which combines the inertias exactly); the bounds leave margin

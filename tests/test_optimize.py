@@ -4,7 +4,7 @@ import pytest
 from rrc_opt import CUBE, InvalidInputError, Pose
 from rrc_opt.model.collision import CollisionModel
 from rrc_opt.planning import PlanOptions, Planner
-from rrc_opt.traj import se3
+from rrc_opt import geometry as se3
 from rrc_opt.traj.optimize import OptOptions, TrajectoryOptimizer, resample
 
 from test_planning import problem

@@ -5,9 +5,12 @@ from scipy.spatial.transform import Rotation
 from rrc_opt import CUBE, CUBOID, Goal, InvalidInputError, Pose, State, evaluate_state, sample_goal
 from rrc_opt.grasp.grasp import Grasp
 from rrc_opt.grasp.sampler import GraspOptions
-from rrc_opt.planning import MAX_PINCH_SPIN, Plan, PlanOptions, Planner, goal_cost_function, pinch_turn_check
-from rrc_opt.task import ARENA_RADIUS, resting_orientation
-from rrc_opt.traj import se3
+from rrc_opt import geometry as se3
+from rrc_opt.grasp.grasp import MAX_PINCH_SPIN, pinch_turn_check
+from rrc_opt.planning import Plan, PlanOptions, Planner
+from rrc_opt.planning.alignment import resting_orientation
+from rrc_opt.task import goal_cost as goal_cost_function
+from rrc_opt.workspace import ARENA_RADIUS
 from rrc_opt.traj.optimize import OptOptions
 from rrc_opt.traj.rrt import PLANNERS, RRTOptions
 
@@ -299,7 +302,7 @@ def test_start_touching_the_wall_is_moved_in_by_a_little(robot, planner, beyond,
     """A measured start whose farthest corner lies up to START_SINK_TOLERANCE beyond the arena radius (the
     simulated wall is a polygon) is planned from the object moved in by that much; farther out, the start
     is infeasible."""
-    from rrc_opt.planning import START_SINK_TOLERANCE
+    from rrc_opt.workspace import START_SINK_TOLERANCE
 
     obj = planner.obj
     h = obj.half_size

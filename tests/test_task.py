@@ -5,7 +5,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from rrc_opt import CUBE, CUBOID, Goal, InvalidInputError, Pose, State, evaluate_state, sample_goal, sample_initial_pose
-from rrc_opt.task import ARENA_RADIUS, MAX_HEIGHT, orientation_error
+from rrc_opt.task import orientation_error
+from rrc_opt.workspace import ARENA_RADIUS, MAX_HEIGHT
 
 
 def test_reward_hand_computed_levels_1_to_3():
@@ -123,8 +124,8 @@ def test_goal_json_round_trip(tmp_path):
         lambda: sample_goal(2.5, CUBE, 0),
         lambda: sample_goal(1, "ball", 0),
         lambda: sample_goal(1, CUBE, "seed"),
-        lambda: State(np.zeros(8), np.zeros(9), Pose([0, 0, 0.0325])),
-        lambda: State(np.zeros(9), np.full(9, np.nan), Pose([0, 0, 0.0325])),
+        lambda: State(np.zeros(8), np.zeros(9), Pose([0, 0, 0.0325]), CUBE),
+        lambda: State(np.zeros(9), np.full(9, np.nan), Pose([0, 0, 0.0325]), CUBE),
         lambda: Goal.from_json('{"difficulty": 1}'),
         lambda: Goal.from_json("{not json"),
     ],
@@ -151,7 +152,7 @@ def test_orientation_error_range():
 
 @pytest.mark.parametrize("obj", [CUBE, CUBOID], ids=["cube", "cuboid"])
 def test_resting_orientation_is_nearest_resting_pose(obj):
-    from rrc_opt.task import resting_orientation
+    from rrc_opt.planning.alignment import resting_orientation
 
     rng = np.random.default_rng(4)
     for _ in range(50):
@@ -187,7 +188,7 @@ def test_resting_orientation_is_nearest_resting_pose(obj):
 
 @pytest.mark.parametrize("obj", [CUBE, CUBOID], ids=["cube", "cuboid"])
 def test_alignment_steps_are_tilts_and_bounded_turns_to_the_resting_target(obj):
-    from rrc_opt.task import ALIGN_MAX_YAW, alignment_steps, resting_orientation
+    from rrc_opt.planning.alignment import ALIGN_MAX_YAW, alignment_steps, resting_orientation
 
     max_yaw = ALIGN_MAX_YAW[obj.name]
     rng = np.random.default_rng(8)
@@ -232,7 +233,7 @@ def test_alignment_steps_are_tilts_and_bounded_turns_to_the_resting_target(obj):
 
 
 def test_alignment_steps_bad_input():
-    from rrc_opt.task import alignment_steps
+    from rrc_opt.planning.alignment import alignment_steps
 
     q = [0, 0, 0, 1]
     for bad in (0.0, -0.1, np.inf, 4.0, True):

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from rrc_opt import InvalidInputError, RrcOptError
-from rrc_opt.traj import se3
+from rrc_opt import geometry as se3
 from rrc_opt.traj.timing import (
     JOINT_LIMIT_TOLERANCE,
     TimingOptions,

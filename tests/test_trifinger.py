@@ -80,7 +80,7 @@ def test_ik_round_trip_on_reachable_targets(robot):
         for k in range(3):
             seed = np.clip(q[3 * k : 3 * k + 3] + rng.normal(0, 0.2, 3), robot.lower[:3], robot.upper[:3])
             res = robot.ik_finger(k, p[k], seed=seed)
-            assert res.success, (k, p[k], res)
+            assert res.found, (k, p[k], res)
             assert np.all(res.q >= robot.lower[:3]) and np.all(res.q <= robot.upper[:3])
             fk = robot.fingertip_positions_batch(np.tile(res.q, 3)[None])[0, k]
             worst = max(worst, np.linalg.norm(fk - p[k]))
@@ -113,7 +113,7 @@ def test_ik_unreachable_targets_fail_explicitly(robot):
     assert np.all(err[~ok] > 1e-6)
     # Far outside the workspace: always a failure with its error.
     far = robot.ik_finger(2, [1.0, 1.0, 1.0])
-    assert not far.success and far.error > 0.5
+    assert not far.found and far.error > 0.5
 
 
 def test_ik_batch_matches_scalar(robot, rng):
@@ -122,7 +122,7 @@ def test_ik_batch_matches_scalar(robot, rng):
     qb, okb, errb = robot.ik_finger_batch(0, targets, seeds)
     for t, s, q, ok, e in zip(targets, seeds, qb, okb, errb):
         r = robot.ik_finger(0, t, seed=s)
-        assert r.success == ok
+        assert r.found == ok
         assert r.error == pytest.approx(e, abs=1e-12)
         if ok:
             np.testing.assert_allclose(r.q, q, atol=1e-9)
@@ -132,7 +132,7 @@ def test_full_hand_ik(robot, rng):
     q = random_q(robot, rng, 1)[0]
     tips = robot.fingertip_positions(q)
     res = robot.ik(tips, seed=q)
-    assert res.success and res.error < 1e-9
+    assert res.found and res.error < 1e-9
     # Inactive fingers keep their seed.
     seed = robot.default_q.copy()
     res = robot.ik(tips, seed=seed, active=[True, False, True])

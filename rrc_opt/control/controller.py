@@ -39,9 +39,9 @@ from ..errors import InvalidInputError
 from ..grasp.forces import WrenchDistributor
 from ..grasp.grasp import Grasp
 from ..model.trifinger import TORQUE_LIMIT, TriFinger
-from ..task import Pose
+from ..geometry import Pose, rotation_error
 
-__all__ = ["ControlOptions", "GraspController", "ObjectReference", "GRAVITY", "rotation_error"]
+__all__ = ["ControlOptions", "GraspController", "ObjectReference", "GRAVITY"]
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
@@ -51,26 +51,6 @@ GRAVITY = np.array([0.0, 0.0, -9.81])
 
 _FEEDBACK_SCALES = (1.0, 0.5, 0.25, 0.0)
 """Shares of the feedback wrench tried in turn when the full wrench cannot be distributed."""
-
-
-def rotation_error(q_ref, q) -> np.ndarray:
-    """(3,) rotation vector [rad] of ``R_ref R^T`` (world frame; norm in [0, pi]).
-
-    Args:
-        q_ref, q: (4,) unit quaternions (x, y, z, w) of the reference and the measured orientation.
-    """
-    x1, y1, z1, w1 = q_ref
-    x2, y2, z2, w2 = -q[0], -q[1], -q[2], q[3]  # the conjugate of q
-    v = np.array([w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                  w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-                  w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
-    w = w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2
-    if w < 0.0:  # the shorter way round
-        v, w = -v, -w
-    s = math.sqrt(v @ v)
-    if s < 1e-12:
-        return 2.0 * v
-    return v * (2.0 * math.atan2(s, w) / s)
 
 
 @dataclass(frozen=True)

@@ -68,9 +68,11 @@ from ..errors import InvalidInputError
 from ..grasp.grasp import Grasp
 from ..model.mujoco_scene import MujocoScene, build_scene
 from ..model.trifinger import TriFinger
-from ..planning import Plan, PlanOptions, Planner, goal_cost_function, planner_for
-from ..task import Goal, Pose, State, alignment_steps
-from .controller import ControlOptions, GraspController, ObjectReference, rotation_error
+from ..geometry import Pose, rotation_error
+from ..planning import Plan, PlanOptions, Planner, planner_for
+from ..planning.alignment import alignment_steps
+from ..task import Goal, State, goal_cost
+from .controller import ControlOptions, GraspController, ObjectReference
 
 __all__ = ["EpisodeOptions", "EpisodeResult", "plan_and_execute"]
 
@@ -208,7 +210,7 @@ class _Runner:
         self.ctrl = GraspController(self.robot, sim.obj.mass, sim.obj.friction, options.control)
         c = options.control
         self.feedback = bool(c.kp_pos or c.kd_pos or c.kp_rot or c.kd_rot)  # object-pose references needed
-        self.cost = goal_cost_function(goal)
+        self.cost = goal_cost(goal)
         self.n_steps = int(round(options.duration / sim.model.opt.timestep))
         self.dt = float(sim.model.opt.timestep)
         self.steps = 0
@@ -296,7 +298,7 @@ class _Runner:
         seed = q
         for targets in (pre + [0.0, 0.0, self.o.approach_lift], pre):
             r = self.robot.ik(targets, seed=seed, active=act)
-            if r.success:
+            if r.found:
                 legs.append(r.q)
                 seed = r.q
         legs.append(grasp.q)
@@ -354,7 +356,7 @@ class _Runner:
                     tips = turn_by.apply(tips - pose.position) + pose.position
                     quat = (turn_by * Rotation.from_quat(quat)).as_quat()
                 r = self.robot.ik(tips + shift, seed=q_ref, active=g.active)
-                if r.success and np.max(np.abs(r.q - q_ref)) < 0.2:
+                if r.found and np.max(np.abs(r.q - q_ref)) < 0.2:
                     q_ref = r.q
                     held = Pose(held.position + shift, quat)
 
@@ -374,7 +376,7 @@ class _Runner:
         q = plan.trajectory.q(plan.trajectory.duration).copy()
         tips = self.robot.fingertip_positions(q) - [0.0, 0.0, height]
         r = self.robot.ik(tips, seed=q, active=plan.grasp.active)
-        if r.success:
+        if r.found:
             self.move(q, np.where(np.repeat(plan.grasp.active, 3), r.q, q), self.o.approach_time, plan.grasp, 1.0)
         p_end = plan.trajectory.object_pose(plan.trajectory.duration)[0] - [0.0, 0.0, height]
         return bool(np.linalg.norm(self.sim.object_pose().position - p_end) <= self.o.drop_distance)
@@ -402,7 +404,7 @@ class _Runner:
             tips = self.robot.fingertip_positions(q)
             for targets in (tips - out, tips - out + [0.0, 0.0, self.o.approach_lift]):
                 r = self.robot.ik(targets, seed=q, active=grasp.active)
-                if r.success:
+                if r.found:
                     q1 = np.where(np.repeat(grasp.active, 3), r.q, q)
                     self.move(q, q1, self.o.approach_time)
                     q = q1
@@ -424,7 +426,7 @@ class _Runner:
             # The cube: face and yaw; the cuboid: yaw. In steps the grasps can make (tilts, turns).
             steps = alignment_steps(pose.orientation, goal.pose.orientation, obj)
             centre = [0.0, 0.0, float(obj.min_height)]
-            if steps and goal_cost_function(Goal(Pose(centre, steps[-1]), 4, obj))(
+            if steps and goal_cost(Goal(Pose(centre, steps[-1]), 4, obj))(
                     pose.position, pose.orientation) > self.o.align_tolerance:
                 self.preliminary += 1
                 self.log(f"aligning the object with the goal at the centre ({len(steps)} step"

@@ -19,7 +19,7 @@ import numpy as np
 from .._checks import as_array, positive
 from ..errors import InvalidInputError
 from ..model.objects import ObjectSpec, get_object
-from ..task import Pose, quat_to_matrix
+from ..geometry import Pose, quat_to_matrix, rotation_error
 
 __all__ = ["Grasp", "contacts_from_fingertips", "pinch_turn_check", "pinch_turn_ok", "MAX_PINCH_SPIN"]
 
@@ -134,17 +134,12 @@ def pinch_turn_ok(line, q0, q1, max_spin: float = MAX_PINCH_SPIN) -> bool:
     within ``max_spin`` (cosine) of perpendicular to ``line`` (3,), a unit direction in the object frame, taken
     with the object at ``q0``. (Along a slerp the axis is fixed in the world and in the object alike, so the test
     holds for the whole slerp.)"""
-    x0, y0, z0, w0 = (float(v) for v in q0)
-    x1, y1, z1, w1 = (float(v) for v in q1)
-    # vector part of q1 * conj(q0): the world-frame rotation axis times sin(angle / 2)
-    rx = -w1 * x0 + x1 * w0 - y1 * z0 + z1 * y0
-    ry = -w1 * y0 + y1 * w0 - z1 * x0 + x1 * z0
-    rz = -w1 * z0 + z1 * w0 - x1 * y0 + y1 * x0
-    s = math.sqrt(rx * rx + ry * ry + rz * rz)
+    r = rotation_error(q1, q0)  # the world-frame rotation axis times the angle
+    s = math.sqrt(float(r @ r))
     if s < 1e-12:
         return True
-    d = quat_to_matrix(np.array([x0, y0, z0, w0])) @ np.asarray(line, dtype=float)
-    return abs(rx * d[0] + ry * d[1] + rz * d[2]) <= max_spin * s
+    d = quat_to_matrix(q0) @ np.asarray(line, dtype=float)
+    return abs(float(r @ d)) <= max_spin * s
 
 
 def pinch_turn_check(grasp: Grasp, max_spin: float = MAX_PINCH_SPIN):

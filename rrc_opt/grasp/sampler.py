@@ -33,11 +33,13 @@ import numpy as np
 import pinocchio as pin
 from scipy.spatial.transform import Rotation
 
+from .._checks import as_rng
 from ..errors import InvalidInputError
+from ..geometry import Pose
 from ..model.collision import CollisionModel
 from ..model.objects import get_object
 from ..model.trifinger import FINGER_NAMES, TriFinger
-from ..task import ARENA_RADIUS, Pose, as_rng
+from ..workspace import START_SINK_TOLERANCE, workspace_violation
 from .forces import WrenchDistributor, is_force_closure
 from .grasp import MAX_PINCH_SPIN, Grasp, pinch_turn_ok
 
@@ -267,15 +269,14 @@ class GraspSampler:
         return float(np.max(np.linalg.norm(res.forces, axis=1))) if res.found else math.inf
 
     def check_pose(self, pose: Pose) -> None:
-        """Raise :class:`InvalidInputError` unless ``pose`` has its centre inside the arena and above the floor."""
+        """Raise :class:`InvalidInputError` unless the object at ``pose`` is in the workspace
+        (:func:`~rrc_opt.workspace.workspace_violation`; its lowest corner may sink
+        :data:`~rrc_opt.workspace.START_SINK_TOLERANCE` into the floor)."""
         if not isinstance(pose, Pose):
             raise InvalidInputError(f"object pose must be a Pose, got {type(pose).__name__}")
-        r = math.hypot(pose.position[0], pose.position[1])
-        if r > ARENA_RADIUS or pose.position[2] < 0.0:
-            raise InvalidInputError(
-                f"object position {pose.position.tolist()} is outside the arena "
-                f"(radius <= {ARENA_RADIUS} m, z >= 0 m)"
-            )
+        violation = workspace_violation(self.obj.corners, pose, START_SINK_TOLERANCE)
+        if violation:
+            raise InvalidInputError(f"object pose {pose!r} is outside the workspace: {violation}")
 
     def realise(self, grasp: Grasp, pose: Pose, seed) -> np.ndarray | None:
         """Joint configuration (9,) that holds ``grasp`` at ``pose``, or None when infeasible.
@@ -291,8 +292,8 @@ class GraspSampler:
         for k in grasp.fingers:
             if targets[k, 2] < zmin:
                 return None
-            res = self.robot._ik_one(int(k), targets[k], q[3 * k : 3 * k + 3], 1e-6)
-            if not res.success:
+            res = self.robot.ik_finger_unchecked(int(k), targets[k], q[3 * k : 3 * k + 3], 1e-6)
+            if not res.found:
                 return None
             q[3 * k : 3 * k + 3] = res.q
         if self.collision.in_collision(q, pose, allowed=self.allowed_pairs(grasp.active)):
@@ -336,7 +337,7 @@ class GraspSampler:
         self.check_pose(object_pose)
         if goal_pose is not None:
             self.check_pose(goal_pose)
-        q0 = self.robot._q(q_current, "q_current").copy()
+        q0 = self.robot.check_q(q_current, "q_current").copy()
         rng = as_rng(rng)
         budget = self.options.budget if budget is None else float(budget)
         if not (math.isfinite(budget) and budget > 0):

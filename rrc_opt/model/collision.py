@@ -34,7 +34,7 @@ import pinocchio as pin
 from .._checks import as_array
 from ..errors import InvalidInputError, ModelError
 from .objects import ObjectSpec, get_object
-from .trifinger import FINGER_NAMES, TriFinger, package_dir, urdf_path
+from .trifinger import FINGER_NAMES, TriFinger, package_dir, urdf_path, wall_mesh_path
 
 __all__ = ["CollisionModel", "Capsule", "WallProfile", "LINKS", "fit_capsule", "link_meshes"]
 
@@ -47,7 +47,6 @@ WALL_LINKS = ("lower", "tip")
 """Links checked against the arena wall. The upper and middle links hang from
 z = 0.29 m and, within the joint limits, stay inside the wall's widening profile
 (a property of the mechanism, checked by the tests on random configurations)."""
-_WALL_MESH = "meshes/high_table_boundary.stl"
 _FLOOR_HALF = np.array([0.5, 0.5, 0.05])
 
 
@@ -230,7 +229,7 @@ def _sample_triangles(V: np.ndarray, T: np.ndarray, spacing: float) -> np.ndarra
 
 def _wall_profile() -> WallProfile:
     if "w" not in _WALL_CACHE:
-        mesh = coal.MeshLoader().load(str(package_dir() / _WALL_MESH))
+        mesh = coal.MeshLoader().load(str(wall_mesh_path()))
         tris = np.array([[mesh.tri_indices(i)[j] for j in range(3)] for i in range(mesh.num_tris)])
         _WALL_CACHE["w"] = WallProfile(np.asarray(mesh.vertices()), tris)
     return _WALL_CACHE["w"]

@@ -42,9 +42,10 @@ import numpy as np
 
 from .._checks import as_array, positive
 from ..errors import InvalidInputError, ModelError
-from ..task import Pose
+from ..geometry import Pose
+from ..workspace import ARENA_RADIUS
 from .objects import ObjectSpec, get_object
-from .trifinger import FINGER_NAMES, TORQUE_LIMIT, TriFinger, package_dir, urdf_path
+from .trifinger import FINGER_NAMES, TORQUE_LIMIT, TriFinger, package_dir, urdf_path, wall_mesh_path
 
 __all__ = [
     "MujocoScene",
@@ -70,7 +71,7 @@ DEFAULT_JOINT_DAMPING = 0.005
 """Viscous joint damping [N m s / rad] (a small value for numerical calm, not identified on the robot)."""
 IMPRATIO = 10.0
 """MuJoCo's ratio of frictional to normal constraint impedance (with elliptic cones)."""
-WALL_RADIUS = 0.195
+WALL_RADIUS = ARENA_RADIUS
 """Inner radius [m] (polygon apothem) of the collision ring that stands for the arena wall."""
 WALL_HEIGHT = 0.04
 """Height [m] of the collision ring."""
@@ -78,7 +79,6 @@ WALL_SEGMENTS = 36
 """Number of boxes in the collision ring."""
 WALL_THICKNESS = 0.02
 """Radial thickness [m] of the ring's boxes."""
-_WALL_MESH = "meshes/high_table_boundary.stl"
 _URI = re.compile(r'filename="package://robot_properties_fingers/([^"]+)"')
 
 
@@ -174,7 +174,7 @@ def build_scene(
 
     world = spec.worldbody
     world.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[1.0, 1.0, 0.05], rgba=[0.6, 0.6, 0.6, 1])
-    spec.add_mesh(name="arena_wall", file=str(root / _WALL_MESH))
+    spec.add_mesh(name="arena_wall", file=str(wall_mesh_path()))
     world.add_geom(
         name="arena_wall", type=mujoco.mjtGeom.mjGEOM_MESH, meshname="arena_wall",
         contype=0, conaffinity=0, rgba=[0.3, 0.3, 0.3, 1],

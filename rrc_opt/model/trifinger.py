@@ -59,29 +59,37 @@ def urdf_path() -> pathlib.Path:
     return path
 
 
+def wall_mesh_path() -> pathlib.Path:
+    """Path of the arena wall mesh (``high_table_boundary.stl``) inside the installed package."""
+    path = package_dir() / "meshes" / "high_table_boundary.stl"
+    if not path.is_file():
+        raise ModelError(f"arena wall mesh not found at {path}")
+    return path
+
+
 class IKResult:
     """Outcome of an inverse-kinematics query.
 
     Attributes:
         q: joint positions [rad] ((3,) for one finger, (9,) for the hand); the
-            best candidate found even when ``success`` is False.
-        success: True when every requested fingertip is reached within the
+            best candidate found even when ``found`` is False.
+        found: True when every requested fingertip is reached within the
             tolerance and within the joint limits.
         error: fingertip position error [m] of ``q`` (the largest over fingers).
     """
 
-    __slots__ = ("q", "success", "error")
+    __slots__ = ("q", "found", "error")
 
-    def __init__(self, q: np.ndarray, success: bool, error: float):
+    def __init__(self, q: np.ndarray, found: bool, error: float):
         self.q = q
-        self.success = bool(success)
+        self.found = bool(found)
         self.error = float(error)
 
     def __repr__(self):
-        return f"IKResult(success={self.success}, error={self.error:.3g}, q={np.round(self.q, 4).tolist()})"
+        return f"IKResult(found={self.found}, error={self.error:.3g}, q={np.round(self.q, 4).tolist()})"
 
     def __iter__(self):  # allows ``q, ok, err = result``
-        return iter((self.q, self.success, self.error))
+        return iter((self.q, self.found, self.error))
 
 
 class _Chain:
@@ -177,18 +185,19 @@ class TriFinger:
         return cls(_load_model())
 
     # ------------------------------------------------------------------ checks
-    def _q(self, q, name="q") -> np.ndarray:
+    def check_q(self, q, name: str = "q") -> np.ndarray:
+        """``q`` as a finite (9,) float array; :class:`~rrc_opt.InvalidInputError` naming ``name`` otherwise."""
         return as_array(q, (9,), name)
 
     def within_limits(self, q, tol: float = _LIMIT_TOL) -> bool:
         """True when every joint of ``q`` (9,) lies within its limits (± ``tol`` rad)."""
-        q = self._q(q)
+        q = self.check_q(q)
         return bool(np.all(q >= self.lower - tol) and np.all(q <= self.upper + tol))
 
     # ------------------------------------------------------------- kinematics
     def fingertip_positions(self, q) -> np.ndarray:
         """(3, 3) world positions [m] of the fingertips (rows: finger 0, 120, 240) at ``q`` (9,)."""
-        q = self._q(q)
+        q = self.check_q(q)
         m, d = self.model, self.data
         pin.forwardKinematics(m, d, q)
         out = np.empty((3, 3))
@@ -206,7 +215,7 @@ class TriFinger:
 
         ``J[k] @ dq`` is the velocity [m/s] of fingertip ``k``.
         """
-        q = self._q(q)
+        q = self.check_q(q)
         m, d = self.model, self.data
         pin.computeJointJacobians(m, d, q)
         J = np.empty((3, 3, 9))
@@ -216,11 +225,11 @@ class TriFinger:
 
     def gravity_torques(self, q) -> np.ndarray:
         """(9,) joint torques [N m] that hold ``q`` (9,) against gravity (Pinocchio RNEA)."""
-        return pin.computeGeneralizedGravity(self.model, self.data, self._q(q)).copy()
+        return pin.computeGeneralizedGravity(self.model, self.data, self.check_q(q)).copy()
 
     def inverse_dynamics(self, q, dq, ddq) -> np.ndarray:
         """(9,) joint torques [N m] for accelerations ``ddq`` at ``(q, dq)`` (RNEA, gravity included)."""
-        return pin.rnea(self.model, self.data, self._q(q), self._q(dq, "dq"), self._q(ddq, "ddq")).copy()
+        return pin.rnea(self.model, self.data, self.check_q(q), self.check_q(dq, "dq"), self.check_q(ddq, "ddq")).copy()
 
     # ---------------------------------------------------------------- closed form
     def _finger_fk_batch(self, k: int, q3: np.ndarray) -> np.ndarray:
@@ -241,12 +250,12 @@ class TriFinger:
         Closed form: all (up to four) solutions are computed, those within the
         joint limits are kept and the one nearest to ``seed`` (3,) (default: the
         default configuration) is returned. When no solution exists within the
-        limits, ``success`` is False and ``q`` is the nearest clipped candidate.
+        limits, ``found`` is False and ``q`` is the nearest clipped candidate.
         """
         finger = self._finger(finger)
         target = as_array(target, (3,), "target")
         seed = self._default_seeds[finger] if seed is None else as_array(seed, (3,), "seed")
-        return self._ik_one(finger, target, seed, tol)
+        return self.ik_finger_unchecked(finger, target, seed, tol)
 
     def ik(self, targets, seed=None, active=None, tol: float = 1e-6) -> IKResult:
         """Joint positions (9,) that put the fingertips at ``targets`` (3, 3) [m].
@@ -259,15 +268,15 @@ class TriFinger:
             tol: position tolerance [m].
         """
         targets = as_array(targets, (3, 3), "targets")
-        seed = self.default_q.copy() if seed is None else self._q(seed, "seed").copy()
+        seed = self.default_q.copy() if seed is None else self.check_q(seed, "seed").copy()
         active = np.ones(3, bool) if active is None else np.asarray(active, dtype=bool)
         if active.shape != (3,):
             raise InvalidInputError(f"active must have shape (3,), got {active.shape}")
         ok, err = True, 0.0
         for k in np.flatnonzero(active):
-            r = self._ik_one(int(k), targets[k], seed[3 * k : 3 * k + 3], tol)
+            r = self.ik_finger_unchecked(int(k), targets[k], seed[3 * k : 3 * k + 3], tol)
             seed[3 * k : 3 * k + 3] = r.q
-            ok &= r.success
+            ok &= r.found
             err = max(err, r.error)
         return IKResult(seed, ok, err)
 
@@ -280,7 +289,7 @@ class TriFinger:
             seeds: (n, 3) or (3,) joint positions to stay near (default: default configuration).
 
         Returns:
-            (q (n, 3), success (n,) bool, error (n,) [m]).
+            (q (n, 3), found (n,) bool, error (n,) [m]).
         """
         finger = self._finger(finger)
         targets = as_array(targets, (-1, 3), "targets")
@@ -323,8 +332,10 @@ class TriFinger:
         idx = np.arange(n)
         return Cc[idx, best], good[idx, best], err[idx, best]
 
-    def _ik_one(self, finger: int, target: np.ndarray, seed: np.ndarray, tol: float) -> IKResult:
-        # Scalar version of ik_finger_batch (math module: an order of magnitude faster for one target).
+    def ik_finger_unchecked(self, finger: int, target: np.ndarray, seed: np.ndarray, tol: float = 1e-6) -> IKResult:
+        """:meth:`ik_finger` without input checks, for hot loops: ``finger`` an int in 0..2, ``target`` (3,)
+        and ``seed`` (3,) finite float arrays (the scalar version of :meth:`ik_finger_batch`, an order of
+        magnitude faster for one target)."""
         c = self._chains[finger]
         R, t = c.R, c.t
         tx, ty_, tz_ = float(target[0]), float(target[1]), float(target[2])

@@ -39,8 +39,9 @@ import numpy as np
 
 from ..errors import InvalidInputError
 from ..model.trifinger import TriFinger
-from ..task import ARENA_RADIUS, MAX_HEIGHT, quat_to_matrix
-from . import se3
+from .. import geometry
+from ..geometry import quat_to_matrix
+from ..workspace import ARENA_RADIUS, MAX_HEIGHT
 from .symbolic import fingertip_function, points_function, rotation_expr
 
 __all__ = ["OptOptions", "OptResult", "TrajectoryOptimizer", "GOAL_KINDS", "resample"]
@@ -185,10 +186,10 @@ class _Problem:
         acc = 0
         for i in range(1, n - 1):
             acc += ca.sumsqr(Qa[:, i + 1] - 2 * Qa[:, i] + Qa[:, i - 1])
-            acc += ca.sumsqr(Pa[:, i + 1] - 2 * Pa[:, i] + Pa[:, i - 1]) / se3.POSITION_SCALE**2
+            acc += ca.sumsqr(Pa[:, i + 1] - 2 * Pa[:, i] + Pa[:, i - 1]) / geometry.POSITION_SCALE**2
             acc += ca.sumsqr(Ua[:, i + 1] - 2 * Ua[:, i] + Ua[:, i - 1])
         length = sum(ca.sumsqr(Qa[:, i + 1] - Qa[:, i]) for i in range(n - 1))
-        goal_term = ca.sumsqr(pe - pg) / se3.POSITION_SCALE**2 + rot_err
+        goal_term = ca.sumsqr(pe - pg) / geometry.POSITION_SCALE**2 + rot_err
         J = acc * (n - 1) ** 2 + opts.w_length * length * (n - 1) + opts.w_goal * goal_term
         x = ca.vertcat(ca.vec(Q), ca.vec(P), ca.vec(U))
         p = ca.vertcat(q0, p0, u0, ca.vec(C), pg, ug, ca.vec(F), A, K)
@@ -328,7 +329,7 @@ class TrajectoryOptimizer:
         pg, qg = np.asarray(goal[0], float), np.asarray(goal[1], float)
         if kind == "orientation" and qg @ Q[-1] < 0:
             qg = -qg
-        ug = qg if kind != "long_axis" else np.append(_y_axis(qg), 0.0)
+        ug = qg if kind != "long_axis" else np.append(quat_to_matrix(qg)[:, 1], 0.0)
         # IPOPT meets inequalities to within its constraint tolerance: aim 1 % inside the goal region.
         eps_position, eps_angle = 0.99 * eps_position, 0.99 * eps_angle
         rot_bound = None
@@ -401,14 +402,9 @@ class TrajectoryOptimizer:
         return out.reshape(-1, 4).T.ravel(order="F")
 
 
-def _y_axis(q: np.ndarray) -> np.ndarray:
-    x, y, z, w = q
-    return np.array([2 * (x * y - z * w), 1 - 2 * (x * x + z * z), 2 * (y * z + x * w)])
-
-
 def resample(P: np.ndarray, Q: np.ndarray, J: np.ndarray, n: int):
     """``n`` knots spaced evenly in pose distance along a path (poses interpolated, joints linearly)."""
-    seg = _segment_lengths(P, Q)
+    seg = geometry.segment_lengths(P, Q)
     s = np.concatenate([[0.0], np.cumsum(seg)])
     if s[-1] <= 0:
         return np.repeat(P[:1], n, 0), np.repeat(Q[:1], n, 0), np.repeat(J[:1], n, 0)
@@ -417,9 +413,5 @@ def resample(P: np.ndarray, Q: np.ndarray, J: np.ndarray, n: int):
     t = np.clip((targets - s[idx]) / np.maximum(seg[idx], 1e-15), 0.0, 1.0)
     Pn = P[idx] + t[:, None] * (P[idx + 1] - P[idx])
     Jn = J[idx] + t[:, None] * (J[idx + 1] - J[idx])
-    Qn = np.array([se3.slerp(Q[i], Q[i + 1], ti) for i, ti in zip(idx, t)])
+    Qn = geometry.slerp(Q[idx], Q[idx + 1], t)
     return Pn, Qn, Jn
-
-
-def _segment_lengths(P: np.ndarray, Q: np.ndarray) -> np.ndarray:
-    return np.linalg.norm(np.diff(P, axis=0), axis=1) / se3.POSITION_SCALE + se3.rotation_angle(Q[:-1], Q[1:]) / np.pi

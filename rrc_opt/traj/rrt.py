@@ -23,9 +23,9 @@ from typing import Callable
 import numpy as np
 
 from ..errors import InvalidInputError
-from . import se3
+from .. import geometry
 
-__all__ = ["RRTOptions", "RRTResult", "PoseChecker", "plan_rrt", "shortcut", "path_length", "PLANNERS"]
+__all__ = ["RRTOptions", "RRTResult", "PoseChecker", "plan_rrt", "shortcut", "PLANNERS"]
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
@@ -108,9 +108,9 @@ class PoseChecker:
         Returns the checked poses after the start (positions (m, 3), quaternions
         (m, 4), joints (m, 9)), the last one at (p1, q1), or None when any is infeasible.
         """
-        d = se3.distance(p0, q0, p1, q1)
+        d = geometry.distance(p0, q0, p1, q1)
         m = max(1, int(math.ceil(d / self.edge_resolution - 1e-9)))
-        P, Q = se3.interpolate(p0, q0, p1, q1, np.arange(1, m + 1) / m)
+        P, Q = geometry.interpolate(p0, q0, p1, q1, np.arange(1, m + 1) / m)
         J = np.empty((m, 9))
         seed = j0
         if self._motion_ok is not None and not self._motion_ok(q0, q1):  # (the whole slerp turns about one axis)
@@ -165,7 +165,7 @@ class _Tree:
 
     def nearest(self, p, q) -> int:
         n = self.n
-        return int(np.argmin(se3.distances_to(self.P[:n], self.Q[:n], p, q)))
+        return int(np.argmin(geometry.distances_to(self.P[:n], self.Q[:n], p, q)))
 
     def path(self, i: int):
         idx = []
@@ -235,11 +235,11 @@ def _steer(checker, tree, i, tp, tq, options, greedy, deadline, cost=None, toler
     sp, sr = options.step_position, options.step_rotation
     while True:
         p, q = tree.P[i], tree.Q[i]
-        k = max(float(np.linalg.norm(tp - p)) / sp, float(se3.rotation_angle(q, tq)) / sr)
+        k = max(float(np.linalg.norm(tp - p)) / sp, float(geometry.rotation_angle(q, tq)) / sr)
         if k < 1e-9:
             return i, True
         t = min(1.0, 1.0 / k)
-        P, Q = se3.interpolate(p, q, tp, tq, [t])
+        P, Q = geometry.interpolate(p, q, tp, tq, [t])
         e = checker.edge(p, q, tree.J[i], P[0], Q[0])
         if e is None:
             return i, False
@@ -320,8 +320,8 @@ def shortcut(checker: PoseChecker, P: np.ndarray, Q: np.ndarray, J: np.ndarray, 
         a, b = sorted(rng.choice(m, size=2, replace=False))
         if b - a < 2:
             continue
-        old = path_length(P[a : b + 1], Q[a : b + 1])
-        new = se3.distance(P[a], Q[a], P[b], Q[b])
+        old = geometry.path_length(P[a : b + 1], Q[a : b + 1])
+        new = geometry.distance(P[a], Q[a], P[b], Q[b])
         if new >= old - 1e-9:
             continue
         e = checker.edge(P[a], Q[a], J[a], P[b], Q[b])
@@ -335,13 +335,3 @@ def shortcut(checker: PoseChecker, P: np.ndarray, Q: np.ndarray, J: np.ndarray, 
         Q = np.concatenate([Q[: a + 1], Qe, Q[b + 1 :]])
         J = np.concatenate([J[: a + 1], Je, J[b + 1 :]])
     return P, Q, J
-
-
-def path_length(P: np.ndarray, Q: np.ndarray) -> float:
-    """Path length in pose-distance units."""
-    if len(P) < 2:
-        return 0.0
-    dp = np.linalg.norm(np.diff(P, axis=0), axis=1) / se3.POSITION_SCALE
-    dr = se3.rotation_angle(Q[:-1], Q[1:]) / np.pi
-    return float(np.sum(dp + dr))
-

@@ -63,6 +63,7 @@ from scipy.interpolate import CubicSpline
 
 from .._checks import as_array
 from ..errors import InvalidInputError
+from ..geometry import slerp
 from ..model.trifinger import TORQUE_LIMIT, VELOCITY_LIMIT
 
 __all__ = [
@@ -252,7 +253,7 @@ class Trajectory:
         s = self.path_state(t)[0]
         k = np.clip(np.searchsorted(self._knots, s, side="right") - 1, 0, len(self._knots) - 2)
         f = (s - self._knots[k]) / (self._knots[k + 1] - self._knots[k])
-        return self._p(s), _slerp_rows(self._quat[k], self._quat[k + 1], f)
+        return self._p(s), slerp(self._quat[k], self._quat[k + 1], f)
 
     def sample(self, rate: float = 1000.0) -> dict:
         """Samples at ``rate`` [Hz] from 0, plus the end point.
@@ -627,19 +628,3 @@ def _three_point_class():
             return A, B, C, F3, np.tile(g, 3), None, None
 
     return ThreePointConstraint
-
-
-def _slerp_rows(q1: np.ndarray, q2: np.ndarray, f) -> np.ndarray:
-    """Row-wise shortest-arc slerp of unit quaternions (..., 4) at fractions ``f`` (...)."""
-    f = np.asarray(f, dtype=float)[..., None]
-    dot = np.sum(q1 * q2, axis=-1, keepdims=True)
-    q2 = np.where(dot < 0.0, -q2, q2)
-    dot = np.abs(dot)
-    theta = np.arccos(np.clip(dot, -1.0, 1.0))
-    sin = np.sin(theta)
-    small = sin < 1e-6
-    safe = np.where(small, 1.0, sin)
-    w1 = np.where(small, 1.0 - f, np.sin((1.0 - f) * theta) / safe)
-    w2 = np.where(small, f, np.sin(f * theta) / safe)
-    out = w1 * q1 + w2 * q2
-    return out / np.linalg.norm(out, axis=-1, keepdims=True)

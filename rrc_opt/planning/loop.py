@@ -37,20 +37,22 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .errors import InvalidInputError
-from .grasp.grasp import MAX_PINCH_SPIN, Grasp, pinch_turn_check
-from .grasp.sampler import GraspOptions, GraspSampler
-from .model.collision import CollisionModel
-from .model.objects import ObjectSpec
-from .model.trifinger import TriFinger
-from .task import ARENA_RADIUS, MAX_HEIGHT, Goal, Pose, State, as_rng, quat_to_matrix
-from .traj import se3
-from .traj.optimize import OptOptions, TrajectoryOptimizer, resample
-from .traj.timing import DUPLICATE_TOLERANCE, TimingOptions, Trajectory, time_parametrize
-from .traj.rrt import PoseChecker, RRTOptions, path_length, plan_rrt, shortcut
+from .. import geometry as se3
+from .._checks import as_rng
+from ..errors import InvalidInputError
+from ..geometry import Pose, axis_quat, path_length, quat_exp, quat_multiply, quat_to_matrix
+from ..grasp.grasp import MAX_PINCH_SPIN, Grasp, pinch_turn_check
+from ..grasp.sampler import GraspOptions, GraspSampler
+from ..model.collision import CollisionModel
+from ..model.objects import ObjectSpec
+from ..model.trifinger import TriFinger
+from ..task import Goal, State, goal_cost
+from ..traj.optimize import OptOptions, TrajectoryOptimizer, resample
+from ..traj.rrt import PoseChecker, RRTOptions, plan_rrt, shortcut
+from ..traj.timing import DUPLICATE_TOLERANCE, TimingOptions, Trajectory, time_parametrize
+from ..workspace import ARENA_RADIUS, MAX_HEIGHT, START_SINK_TOLERANCE, in_workspace, repair_start, workspace_violation
 
-__all__ = ["Plan", "PlanOptions", "Planner", "plan", "planner_for", "goal_cost_function", "STATUSES", "MODES", "PRODUCERS",
-           "REGRASP", "MAX_PINCH_SPIN", "pinch_turn_check"]
+__all__ = ["Plan", "PlanOptions", "Planner", "plan", "planner_for", "STATUSES", "MODES", "PRODUCERS", "REGRASP"]
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
@@ -215,30 +217,6 @@ class Plan:
         )
 
 
-def goal_cost_function(goal: Goal):
-    """A fast ``cost(position (3,), quaternion (4,)) -> float`` equal to :func:`~rrc_opt.evaluate_state`."""
-    g = goal.pose.position
-    gq = goal.pose.orientation
-    gx, gy, gz = (float(v) for v in g)
-    level4, long_axis = goal.level == 4, goal.obj.long_axis_cost
-    gaxis = quat_to_matrix(gq)[:, 1]
-
-    def cost(p, q) -> float:
-        pos = (math.hypot(p[0] - gx, p[1] - gy) / (2 * ARENA_RADIUS) + abs(p[2] - gz) / MAX_HEIGHT) / 2.0
-        if not level4:
-            return pos
-        if long_axis:
-            x, y, z, w = q
-            axis = (2 * (x * y - z * w), 1 - 2 * (x * x + z * z), 2 * (y * z + x * w))
-            c = axis[0] * gaxis[0] + axis[1] * gaxis[1] + axis[2] * gaxis[2]
-            ang = math.acos(max(-1.0, min(1.0, c)))
-        else:
-            ang = float(se3.rotation_angle(np.asarray(q), gq))
-        return (pos + ang / math.pi) / 2.0
-
-    return cost
-
-
 class Planner:
     """Models and samplers for one object, built once and reused by :meth:`plan`."""
 
@@ -265,12 +243,7 @@ class Planner:
     def object_ok(self, p, R, tol: float = 0.0) -> bool:
         """The object at (p, R) is inside the arena, on or above the floor (to ``tol`` [m] + 1 µm) and
         below the height limit."""
-        C = self.obj.corners @ R.T + p
-        return bool(
-            C[:, 2].min() >= -1e-6 - tol
-            and np.max(C[:, 0] ** 2 + C[:, 1] ** 2) <= ARENA_RADIUS**2
-            and p[2] <= MAX_HEIGHT + 1e-9
-        )
+        return in_workspace(self.obj.corners, p, R, tol)
 
     def _goal_targets(self, goal: Goal, start: Pose) -> list:
         """Goal targets [(position (3,), quaternion (4,))], the preferred one first.
@@ -284,10 +257,10 @@ class Planner:
             return [(goal.pose.position.copy(), goal.pose.orientation.copy())]
         # The spin about the long axis nearest the start, then the others in steps, nearest first.
         th = np.linspace(-np.pi, np.pi, 721)[:-1]
-        cands = _quat_mul(goal.pose.orientation, _spin_y(th))
+        cands = quat_multiply(goal.pose.orientation, axis_quat(_Y_AXIS, th))
         best = th[np.argmin(se3.rotation_angle(cands, start.orientation))]
         steps = np.arange(0.0, 2 * np.pi - 1e-9, SPIN_STEP)
-        quats = _quat_mul(goal.pose.orientation, _spin_y(best + steps))
+        quats = quat_multiply(goal.pose.orientation, axis_quat(_Y_AXIS, best + steps))
         quats = quats[np.argsort(se3.rotation_angle(quats, start.orientation), kind="stable")]
         p = goal.pose.position
         out = [(p.copy(), q) for q in quats if self.object_ok(p, quat_to_matrix(q))]
@@ -309,9 +282,7 @@ class Planner:
             base = se3.slerp(q_start, target_q, rng.random())
             v = rng.normal(size=3)
             v *= rng.uniform(0, 0.3) / np.linalg.norm(v)
-            a = np.linalg.norm(v)
-            dq = np.concatenate([np.sin(a / 2) * v / a, [np.cos(a / 2)]])
-            return p, _quat_mul(dq, base[None])[0]
+            return p, quat_multiply(quat_exp(v), base)
 
         return sample
 
@@ -341,32 +312,18 @@ class Planner:
             logger.info("plan: %r", plan)
             return plan
 
-        # A measured object may sink into the floor by a little (soft contacts): plan from it lifted out.
-        # ... or reach beyond the arena radius by a little (the simulated wall is a polygon whose vertices lie
-        # outside that radius): plan from it moved in, away from the wall.
-        C = self.obj.corners @ start.rotation.T + start.position
-        sink = -float(np.min(C[:, 2]))
-        out = float(np.sqrt(np.max(C[:, 0] ** 2 + C[:, 1] ** 2))) - ARENA_RADIUS
-        shift = np.zeros(3)
-        if 0.0 < sink <= START_SINK_TOLERANCE:
-            shift[2] = sink
-        for _ in range(20 if 0.0 < out <= START_SINK_TOLERANCE else 0):  # the farthest corner in, in turn
-            D = C[:, :2] + shift[:2]
-            r = np.hypot(D[:, 0], D[:, 1])
-            far = int(np.argmax(r))
-            if r[far] <= ARENA_RADIUS:
-                break
-            shift[:2] -= (r[far] - ARENA_RADIUS + 1e-7) * D[far] / r[far]
-        if shift.any():
-            start = Pose(start.position + shift, start.orientation)
+        # A measured object may sink into the floor by a little (soft contacts), or reach beyond the arena
+        # radius by a little (the simulated wall is a polygon whose vertices lie outside that radius): plan
+        # from it lifted out and moved in.
+        repaired = repair_start(self.obj.corners, start)
+        if repaired is not start:
+            start = repaired
             state = State(state.q, state.dq, start, state.obj)
-        if not self.object_ok(start.position, start.rotation):
-            C = self.obj.corners @ start.rotation.T + start.position
-            stats["start_violation"] = (f"lowest corner z = {C[:, 2].min():.4f} m (>= 0), corner radius "
-                                        f"{np.sqrt(np.max(C[:, 0] ** 2 + C[:, 1] ** 2)):.4f} m (<= {ARENA_RADIUS}), "
-                                        f"centre z = {start.position[2]:.4f} m (<= {MAX_HEIGHT})")
+        violation = workspace_violation(self.obj.corners, start)
+        if violation:
+            stats["start_violation"] = violation
             return done(Plan("start_infeasible"))
-        cost = goal_cost_function(goal)
+        cost = goal_cost(goal)
         if cost(start.position, start.orientation) <= options.tolerance_min:
             P, Q = start.position[None].copy(), start.orientation[None].copy()
             return done(Plan("at_goal", None, P, Q, state.q[None].copy(), cost=cost(P[0], Q[0]),
@@ -730,27 +687,10 @@ class Planner:
         return realise
 
 
-def _spin_y(th) -> np.ndarray:
-    """Quaternions (m, 4) of rotations by angles ``th`` (m,) [rad] about the y axis."""
-    th = np.asarray(th, dtype=float)
-    return np.stack([np.zeros_like(th), np.sin(th / 2), np.zeros_like(th), np.cos(th / 2)], axis=1)
-
-
-def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product a * b of (x, y, z, w) quaternions; ``a`` (4,), ``b`` (m, 4) -> (m, 4)."""
-    ax, ay, az, aw = a
-    bx, by, bz, bw = b[:, 0], b[:, 1], b[:, 2], b[:, 3]
-    return np.stack(
-        [aw * bx + ax * bw + ay * bz - az * by,
-         aw * by - ax * bz + ay * bw + az * bx,
-         aw * bz + ax * by - ay * bx + az * bw,
-         aw * bw - ax * bx - ay * by - az * bz],
-        axis=1,
-    )
-
-
 # max over directions of the RRC position cost per metre of position error: sqrt(1/0.39^2 + 1/0.1^2) / 2
 _POSITION_COST_GAIN = math.hypot(1 / (2 * ARENA_RADIUS), 1 / MAX_HEIGHT) / 2
+
+_Y_AXIS = np.array([0.0, 1.0, 0.0])
 
 MAX_CONTACT_DRIFT = 1e-3
 """Largest fingertip distance [m] from its contact on a timed trajectory before the path is densified."""
@@ -759,17 +699,12 @@ _DENSIFY_ROUNDS = 2
 SPIN_STEP = math.radians(30.0)
 """Step [rad] of the cuboid's level-4 goal targets about its long axis (see ``Planner._goal_targets``)."""
 
-START_SINK_TOLERANCE = 0.002
-"""How far [m] the object's lowest corner may be below the floor, and its farthest corner beyond
-:data:`~rrc_opt.task.ARENA_RADIUS`, at the start (a measured pose in soft contact); the plan starts from the
-object lifted out of the floor, and moved in from the wall, by that much."""
-
 _PLANNER_CACHE: dict = {}
 
 
 def planner_for(obj) -> Planner:
     """The process-wide :class:`Planner` of ``obj`` (an :class:`~rrc_opt.ObjectSpec` or its name), built on first use."""
-    from .model.objects import get_object
+    from ..model.objects import get_object
 
     obj = get_object(obj)
     planner = _PLANNER_CACHE.get(obj)
