@@ -23,7 +23,7 @@ import numpy as np
 from _timing import print_table, save
 from problems import problems
 
-from rrc_opt.planning import PlanOptions, Planner
+from rrc_opt.planning import Planner, PlanOptions
 from rrc_opt.traj.rrt import PLANNERS, RRTOptions
 
 

@@ -37,8 +37,8 @@ from _timing import print_table, save
 from problems import problems
 
 from rrc_opt import Pose
-from rrc_opt.planning import PlanOptions, Planner
 from rrc_opt.geometry import path_length
+from rrc_opt.planning import Planner, PlanOptions
 from rrc_opt.traj.timing import TimingOptions, fixed_rate_duration
 
 VARIANTS = {"rrt": ("rrt_only", "time_optimal"), "rrt+opt": ("rrt_then_opt", "time_optimal"),

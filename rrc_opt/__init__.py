@@ -7,9 +7,9 @@ upper, middle, lower joint each.
 import logging
 
 from .errors import InvalidInputError, ModelError, RrcOptError
+from .geometry import Pose
 from .model.objects import CUBE, CUBOID, ObjectSpec
 from .model.trifinger import TriFinger
-from .geometry import Pose
 from .task import Goal, State, evaluate_state, sample_goal, sample_initial_pose, validate_goal
 
 logging.getLogger(__name__).addHandler(logging.NullHandler())

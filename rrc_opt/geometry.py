@@ -198,7 +198,7 @@ class Pose:
     quaternion is renormalised). Two poses are equal when their arrays are.
     """
 
-    __slots__ = ("position", "orientation", "_R")
+    __slots__ = ("_R", "orientation", "position")
 
     position: Array
     orientation: Array

@@ -15,8 +15,8 @@ from __future__ import annotations
 import json
 import math
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -82,7 +82,7 @@ class Goal:
         return text
 
     @classmethod
-    def from_dict(cls, data: dict, obj="cube") -> "Goal":
+    def from_dict(cls, data: dict, obj="cube") -> Goal:
         """Read the RRC goal format (see :meth:`to_dict`). The format does not name the object: pass ``obj``."""
         try:
             goal = data["goal"]
@@ -94,7 +94,7 @@ class Goal:
             ) from exc
 
     @classmethod
-    def from_json(cls, source: str | os.PathLike, obj="cube") -> "Goal":
+    def from_json(cls, source: str | os.PathLike, obj="cube") -> Goal:
         """Read a goal from a JSON string or from a file path."""
         text = str(source)
         if not text.lstrip().startswith("{"):

@@ -10,8 +10,8 @@ from scipy.spatial.transform import Rotation
 from rrc_opt import CUBE, CUBOID, InvalidInputError, Pose, State, sample_goal, sample_initial_pose
 from rrc_opt.control import ControlOptions, EpisodeOptions, GraspController, plan_and_execute
 from rrc_opt.control.controller import GRAVITY, ObjectReference
-from rrc_opt.geometry import rotation_error
 from rrc_opt.control.episode import orientation_correction
+from rrc_opt.geometry import rotation_error
 from rrc_opt.grasp.sampler import GraspSampler
 from rrc_opt.model.collision import CollisionModel
 from rrc_opt.model.mujoco_scene import build_scene

@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog, minimize, nnls
 from scipy.spatial import ConvexHull, QhullError
+from verify import lambda_min_lp
 
 from rrc_opt.errors import InvalidInputError
 from rrc_opt.grasp import ForceResult, WrenchDistributor, force_closure_margin, is_force_closure
 from rrc_opt.grasp.forces import friction_cone_edges, grasp_matrix, primitive_wrenches
 from rrc_opt.model.objects import CUBE, CUBOID
-from verify import lambda_min_lp
 
 MU = 0.5
 G_ACC = 9.81

@@ -4,14 +4,13 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog, minimize
 from scipy.spatial.transform import Rotation
+from test_forces import qp_data
+from verify import box_distance, force_closure_lp, squeeze_lp, verify_grasp_at
 
 from rrc_opt import CUBE, CUBOID, InvalidInputError, Pose, sample_goal, sample_initial_pose
 from rrc_opt.grasp.grasp import Grasp, contacts_from_fingertips, pinch_turn_ok
 from rrc_opt.grasp.sampler import GraspOptions, GraspSampler, axis_contacts, heuristic_contacts, pinch_holds
 from rrc_opt.workspace import ARENA_RADIUS
-
-from test_forces import qp_data
-from verify import box_distance, force_closure_lp, squeeze_lp, verify_grasp_at
 
 
 @pytest.fixture(scope="module", params=["cube", "cuboid"])

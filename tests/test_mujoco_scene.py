@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from rrc_opt.errors import InvalidInputError
+from rrc_opt.geometry import Pose
 from rrc_opt.model.mujoco_scene import (
     JOINT_NAMES,
     MujocoScene,
@@ -13,7 +14,6 @@ from rrc_opt.model.mujoco_scene import (
 )
 from rrc_opt.model.objects import CUBE, CUBOID
 from rrc_opt.model.trifinger import TriFinger, package_dir
-from rrc_opt.geometry import Pose
 
 # Measured: positions agree to ~1e-16 m and gravity torques to ~1e-16 N m (MuJoCo fuses the
 # tip link into the lower link, which combines the inertias exactly); the bounds leave margin

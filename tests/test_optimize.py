@@ -1,14 +1,12 @@
 import numpy as np
 import pytest
-
-from rrc_opt import CUBE, InvalidInputError, Pose
-from rrc_opt.model.collision import CollisionModel
-from rrc_opt.planning import PlanOptions, Planner
-from rrc_opt import geometry as se3
-from rrc_opt.traj.optimize import OptOptions, TrajectoryOptimizer, resample
-
 from test_planning import problem
 
+from rrc_opt import CUBE, InvalidInputError, Pose
+from rrc_opt import geometry as se3
+from rrc_opt.model.collision import CollisionModel
+from rrc_opt.planning import Planner, PlanOptions
+from rrc_opt.traj.optimize import OptOptions, TrajectoryOptimizer, resample
 
 # Iteration-limited rather than time-limited, so that results do not depend on the machine's load.
 SLOW_OK = OptOptions(max_time=20.0)

@@ -3,14 +3,13 @@
 import numpy as np
 import pinocchio as pin
 import pytest
-
-from rrc_opt import CUBE, CUBOID, Pose, evaluate_state
-from rrc_opt.planning import Plan, PlanOptions, Planner
-from rrc_opt.traj.optimize import OptOptions
-from rrc_opt.traj.timing import TimingOptions, fixed_rate_duration
-
 from test_planning import problem
 from verify import collision_free
+
+from rrc_opt import CUBE, CUBOID, Pose, evaluate_state
+from rrc_opt.planning import Plan, Planner, PlanOptions
+from rrc_opt.traj.optimize import OptOptions
+from rrc_opt.traj.timing import TimingOptions, fixed_rate_duration
 
 # Iteration-limited optimisation, so that results do not depend on the machine's load.
 OPTIONS = dict(budget=10.0, optimize=OptOptions(max_time=20.0))

@@ -1,20 +1,18 @@
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
+from verify import box_distance, collision_free, tips_pinocchio
 
 from rrc_opt import CUBE, CUBOID, Goal, InvalidInputError, Pose, State, evaluate_state, sample_goal
-from rrc_opt.grasp.grasp import Grasp
-from rrc_opt.grasp.sampler import GraspOptions
 from rrc_opt import geometry as se3
-from rrc_opt.grasp.grasp import MAX_PINCH_SPIN, pinch_turn_check
-from rrc_opt.planning import Plan, PlanOptions, Planner
+from rrc_opt.grasp.grasp import MAX_PINCH_SPIN, Grasp, pinch_turn_check
+from rrc_opt.grasp.sampler import GraspOptions
+from rrc_opt.planning import Plan, Planner, PlanOptions
 from rrc_opt.planning.alignment import resting_orientation
 from rrc_opt.task import goal_cost as goal_cost_function
-from rrc_opt.workspace import ARENA_RADIUS
 from rrc_opt.traj.optimize import OptOptions
 from rrc_opt.traj.rrt import PLANNERS, RRTOptions
-
-from verify import box_distance, collision_free, tips_pinocchio
+from rrc_opt.workspace import ARENA_RADIUS
 
 
 @pytest.fixture(scope="module", params=["cube", "cuboid"])

@@ -1,9 +1,9 @@
 import casadi as ca
 import numpy as np
-
-from rrc_opt.traj.symbolic import fingertip_function, rotation_expr
-from rrc_opt.geometry import quat_to_matrix
 from scipy.spatial.transform import Rotation
+
+from rrc_opt.geometry import quat_to_matrix
+from rrc_opt.traj.symbolic import fingertip_function, rotation_expr
 
 
 def test_symbolic_fk_equals_pinocchio(robot, rng):

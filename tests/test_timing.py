@@ -32,7 +32,7 @@ def make_path(robot, rng, n, amp=0.1):
         Q = q0 + (q1 - q0) * lam
         for k in (1, 2, 3):
             Q = Q + rng.uniform(-amp, amp, 9) / k * np.sin(k * np.pi * lam)
-        inside = np.all(Q > robot.lower + 0.05) and np.all(Q < robot.upper - 0.05)
+        inside = np.all(robot.lower + 0.05 < Q) and np.all(robot.upper - 0.05 > Q)
         if inside and max(np.abs(robot.gravity_torques(q)).max() for q in Q) < 0.21:
             break
     else:  # pragma: no cover
@@ -248,7 +248,7 @@ def test_straight_line_matches_bang_bang_profile(robot):
     v, a = 2.0, 20.0
     res = time_parametrize(Q, P, R, robot, TimingOptions(velocity_limit=v, acceleration_limit=a, use_torque=False))
     D = 0.5
-    assert D >= v * v / a  # the cruise speed is reached
+    assert v * v / a <= D  # the cruise speed is reached
     assert res.trajectory.duration == pytest.approx(D / v + v / a, rel=2e-3)
     S = res.trajectory.sample()
     assert np.abs(S["dq"][:, 4]).max() == pytest.approx(v, rel=2e-3)

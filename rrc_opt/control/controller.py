@@ -29,17 +29,16 @@ above the cap is scaled down to it. Torques are clipped to the motors' ±0.396 N
 from __future__ import annotations
 
 import logging
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from .._checks import as_array, number
 from ..errors import InvalidInputError
+from ..geometry import Pose, rotation_error
 from ..grasp.forces import WrenchDistributor
 from ..grasp.grasp import Grasp
 from ..model.trifinger import TORQUE_LIMIT, TriFinger
-from ..geometry import Pose, rotation_error
 
 __all__ = ["ControlOptions", "GraspController", "ObjectReference", "GRAVITY"]
 

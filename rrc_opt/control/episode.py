@@ -65,11 +65,11 @@ from scipy.spatial.transform import Rotation
 
 from .._checks import number
 from ..errors import InvalidInputError
+from ..geometry import Pose, rotation_error
 from ..grasp.grasp import Grasp
 from ..model.mujoco_scene import MujocoScene, build_scene
 from ..model.trifinger import TriFinger
-from ..geometry import Pose, rotation_error
-from ..planning import Plan, PlanOptions, Planner, planner_for
+from ..planning import Plan, Planner, PlanOptions, planner_for
 from ..planning.alignment import alignment_steps
 from ..task import Goal, State, goal_cost
 from .controller import ControlOptions, GraspController, ObjectReference

@@ -126,7 +126,7 @@ def _load_raw_nnls():
         x, rnorm, info = raw(np.array([[1.0, 0.0], [0.0, 1.0]]), np.array([2.0, -1.0]), 6)
         if info == 1 and np.allclose(x, [2.0, 0.0]) and abs(rnorm - 1.0) < 1e-12:
             return raw
-    except Exception:  # noqa: BLE001 - any failure means "not usable"
+    except Exception:
         pass
     return None
 
@@ -1012,7 +1012,7 @@ class WrenchDistributor:
             forces[rows] = fa
         return ForceResult(forces, True, res, iters, time.perf_counter() - t_start, "solved")
 
-    def _solve_same(self, fqp: "_ForceQP", w: np.ndarray, rows, forces: np.ndarray, t_start: float) -> ForceResult:
+    def _solve_same(self, fqp: _ForceQP, w: np.ndarray, rows, forces: np.ndarray, t_start: float) -> ForceResult:
         """Solve when only the wrench changed since the last successful solve (A and C are kept).
 
         First the active set of the last solution is tried: the equality-constrained QP on that

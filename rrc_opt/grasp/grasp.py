@@ -18,8 +18,8 @@ import numpy as np
 
 from .._checks import as_array, positive
 from ..errors import InvalidInputError
-from ..model.objects import ObjectSpec, get_object
 from ..geometry import Pose, quat_to_matrix, rotation_error
+from ..model.objects import ObjectSpec, get_object
 
 __all__ = ["Grasp", "contacts_from_fingertips", "pinch_turn_check", "pinch_turn_ok", "MAX_PINCH_SPIN"]
 
@@ -103,7 +103,7 @@ class Grasp:
         """(3, 3) inward normals in the world frame."""
         return self.normals @ pose.rotation.T
 
-    def with_q(self, q) -> "Grasp":
+    def with_q(self, q) -> Grasp:
         """A copy realised by joint configuration ``q`` (9,)."""
         return Grasp(self.points, self.normals, self.active, self.obj, self.tip_radius, q, self.score, self.source, self.margin)
 

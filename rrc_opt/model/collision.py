@@ -24,8 +24,8 @@ import bisect
 import logging
 import math
 import warnings
+from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Iterable
 
 import coal
 import numpy as np
@@ -165,7 +165,7 @@ class WallProfile:
         self.cone_gain = math.sqrt(1.0 + k * k)  # perpendicular offset of a radius in the (r, z) plane
 
     @classmethod
-    def load(cls) -> "WallProfile":
+    def load(cls) -> WallProfile:
         return _wall_profile()
 
     def radius_at(self, z: float) -> float:

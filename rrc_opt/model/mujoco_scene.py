@@ -116,7 +116,7 @@ def build_scene(
     timestep: float = 0.001,
     joint_damping: float = DEFAULT_JOINT_DAMPING,
     friction: float | None = None,
-) -> "MujocoScene":
+) -> MujocoScene:
     """Build the MuJoCo scene (robot from the URDF, object, floor, wall).
 
     Args:

@@ -78,7 +78,7 @@ class IKResult:
         error: fingertip position error [m] of ``q`` (the largest over fingers).
     """
 
-    __slots__ = ("q", "found", "error")
+    __slots__ = ("error", "found", "q")
 
     def __init__(self, q: np.ndarray, found: bool, error: float):
         self.q = q
@@ -180,7 +180,7 @@ class TriFinger:
             arr.setflags(write=False)
 
     @classmethod
-    def load(cls) -> "TriFinger":
+    def load(cls) -> TriFinger:
         """Load the TriFingerPro URDF from the installed robot-properties-fingers package."""
         return cls(_load_model())
 
@@ -323,7 +323,7 @@ class TriFinger:
         Cc = np.clip(C, lo, hi)
         F = self._finger_fk_batch(finger, Cc.reshape(-1, 3)).reshape(n, 4, 3)
         err = np.linalg.norm(F - targets[:, None, :], axis=2)
-        inside = np.all((C >= lo - _LIMIT_TOL) & (C <= hi + _LIMIT_TOL), axis=2)
+        inside = np.all((lo - _LIMIT_TOL <= C) & (hi + _LIMIT_TOL >= C), axis=2)
         good = inside & (err <= tol)
         dist = np.linalg.norm(Cc - seeds[:, None, :], axis=2)
         # Prefer good solutions nearest the seed; otherwise the smallest error.

@@ -10,13 +10,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
 from .._checks import unit_quaternion
 from ..errors import InvalidInputError
 from ..geometry import quat_to_matrix
-from ..model.objects import ObjectSpec, get_object
+from ..model.objects import get_object
 from ..task import resting_faces
 
 __all__ = ["resting_orientation", "alignment_steps", "ALIGN_MAX_YAW"]

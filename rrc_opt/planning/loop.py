@@ -41,7 +41,7 @@ from .. import geometry as se3
 from .._checks import as_rng
 from ..errors import InvalidInputError
 from ..geometry import Pose, axis_quat, path_length, quat_exp, quat_multiply, quat_to_matrix
-from ..grasp.grasp import MAX_PINCH_SPIN, Grasp, pinch_turn_check
+from ..grasp.grasp import Grasp, pinch_turn_check
 from ..grasp.sampler import GraspOptions, GraspSampler
 from ..model.collision import CollisionModel
 from ..model.objects import ObjectSpec
@@ -50,7 +50,7 @@ from ..task import Goal, State, goal_cost
 from ..traj.optimize import OptOptions, TrajectoryOptimizer, resample
 from ..traj.rrt import PoseChecker, RRTOptions, plan_rrt, shortcut
 from ..traj.timing import DUPLICATE_TOLERANCE, TimingOptions, Trajectory, time_parametrize
-from ..workspace import ARENA_RADIUS, MAX_HEIGHT, START_SINK_TOLERANCE, in_workspace, repair_start, workspace_violation
+from ..workspace import ARENA_RADIUS, MAX_HEIGHT, in_workspace, repair_start, workspace_violation
 
 __all__ = ["Plan", "PlanOptions", "Planner", "plan", "planner_for", "STATUSES", "MODES", "PRODUCERS", "REGRASP"]
 
@@ -194,7 +194,7 @@ class Plan:
     trajectory: Trajectory | None = None
     raw_trajectory: Trajectory | None = None
     via: Pose | None = None
-    then: "Plan | None" = None
+    then: Plan | None = None
 
     @property
     def found(self) -> bool:
@@ -599,7 +599,7 @@ class Planner:
         zmin = sampler.tip_radius - sampler.options.floor_tolerance
         if np.any(np.abs(np.diff(J, axis=0)) > max_step + 1e-9):
             return "joint step"
-        if np.any(J < self.robot.lower - 1e-9) or np.any(J > self.robot.upper + 1e-9):
+        if np.any(self.robot.lower - 1e-9 > J) or np.any(self.robot.upper + 1e-9 < J):
             return "joint limits"
         turn_ok = pinch_turn_check(grasp)
         if turn_ok is not None and not all(turn_ok(Q[i], Q[i + 1]) for i in range(len(Q) - 1)):

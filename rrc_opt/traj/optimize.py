@@ -37,10 +37,10 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from ..errors import InvalidInputError
-from ..model.trifinger import TriFinger
 from .. import geometry
+from ..errors import InvalidInputError
 from ..geometry import quat_to_matrix
+from ..model.trifinger import TriFinger
 from ..workspace import ARENA_RADIUS, MAX_HEIGHT
 from .symbolic import fingertip_function, points_function, rotation_expr
 

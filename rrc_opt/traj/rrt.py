@@ -17,13 +17,13 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
-from ..errors import InvalidInputError
 from .. import geometry
+from ..errors import InvalidInputError
 
 __all__ = ["RRTOptions", "RRTResult", "PoseChecker", "plan_rrt", "shortcut", "PLANNERS"]
 
