@@ -39,9 +39,9 @@ def run(n: int) -> dict:
                 recs = []
                 for k, (state, goal) in enumerate(problems(obj, level, n, pitch_align=pitch)):
                     opts = PlanOptions(seed=k, rrt=RRTOptions(planner=variant), mode="rrt_only", timing=None)
-                    plan = planner.plan(state, goal, opts)
-                    recs.append((plan.found, plan.cost, plan.stats["time_total"], plan.stats["nodes"],
-                                 plan.stats["checks"], plan.stats["grasps_tried"], plan.then is not None))
+                    plan = planner.plan(state, goal, options=opts)
+                    recs.append((plan.found, plan.cost, plan.stats.time_total, plan.stats.nodes,
+                                 plan.stats.checks, plan.stats.grasps_tried, plan.follow_up is not None))
                 found = np.array([r[0] for r in recs])
                 cost = np.array([r[1] for r in recs])
                 t = np.array([r[2] for r in recs]) * 1e3

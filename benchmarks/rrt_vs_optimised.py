@@ -97,10 +97,10 @@ def main() -> None:
         for level in (2, 3, 4):
             for k, (state, goal) in enumerate(problems(obj, level, n)):
                 for name, (mode, profile) in VARIANTS.items():
-                    plan = planner.plan(state, goal, PlanOptions(seed=k, mode=mode, regrasp="never",
+                    plan = planner.plan(state, goal, options=PlanOptions(seed=k, mode=mode, regrasp="never",
                                                                     timing=TimingOptions(profile=profile)))
                     rec = {"obj": obj, "level": level, "seed": k, "found": plan.found and plan.trajectory is not None,
-                           "produced_by": plan.produced_by, **{st: plan.stats.get(st, 0.0) for st in STAGES}}
+                           "produced_by": plan.produced_by, **{st: getattr(plan.stats, st) for st in STAGES}}
                     if rec["found"]:
                         rec.update(trajectory_figures(planner, plan))
                     per[name].append(rec)

@@ -7,7 +7,8 @@ from test_planning import problem
 from verify import collision_free
 
 from rrc_opt import CUBE, CUBOID, Pose, evaluate_state
-from rrc_opt.planning import Plan, Planner, PlanOptions
+from rrc_opt.planning import Plan, Planner, PlanOptions, PlanStats
+from rrc_opt.planning.timing_stage import spline_drift, time_plan
 from rrc_opt.traj.optimize import OptOptions
 from rrc_opt.traj.timing import TimingOptions, fixed_rate_duration
 
@@ -67,12 +68,12 @@ def test_timed_trajectories_pass_checks_at_1khz(robot, planner, mode, level):
     n_checked = 0
     for seed in range(3):
         state, goal = problem(planner.obj, level, seed, robot)
-        plan = planner.plan(state, goal, PlanOptions(seed=seed, mode=mode, timing=timing, **OPTIONS))
+        plan = planner.plan(state, goal, options=PlanOptions(seed=seed, mode=mode, timing=timing, **OPTIONS))
         assert plan.found, plan
         if mode == "rrt_only":
             assert plan.produced_by == "rrt"
         if plan.trajectory is None:
-            assert plan.stats["timing_status"] != "ok"
+            assert plan.stats.timing_status != "ok"
             continue
         check_trajectory(robot, planner, plan, state, goal, timing)
         n_checked += 1
@@ -87,7 +88,7 @@ def test_sparse_path_is_densified_until_the_contacts_hold(robot, planner):
     tried = 0
     for seed in range(4):
         state, goal = problem(planner.obj, 4, seed, robot)
-        plan = planner.plan(state, goal, PlanOptions(seed=seed, mode="rrt_only", timing=None, **OPTIONS))
+        plan = planner.plan(state, goal, options=PlanOptions(seed=seed, mode="rrt_only", timing=None, **OPTIONS))
         if not plan.found:
             continue
         for every in (16, 32):
@@ -95,14 +96,14 @@ def test_sparse_path_is_densified_until_the_contacts_hold(robot, planner):
             sparse = Plan("success", plan.grasp, plan.positions[keep], plan.quaternions[keep], plan.joints[keep],
                           cost=plan.cost, tolerance=plan.tolerance, produced_by="opt")
             res = time_parametrize(sparse.joints, sparse.positions, sparse.quaternions, robot)
-            if not res.ok or planner.spline_drift(res.trajectory, plan.grasp) <= 2e-3:
+            if not res.found or spline_drift(robot, res.trajectory, plan.grasp) <= 2e-3:
                 continue
             tried += 1
-            stats = {}
-            planner._time(sparse, PlanOptions(), stats)
+            stats = PlanStats()
+            sparse = time_plan(robot, planner.sampler(PlanOptions().grasp), sparse, TimingOptions(), False, stats)
             assert sparse.trajectory is not None, stats
-            assert stats["timing_densified"] >= len(keep) - 1
-            assert stats["timing_drift"] <= 1e-3
+            assert stats.timing_densified >= len(keep) - 1
+            assert stats.timing_drift <= 1e-3
             # (a few far-apart waypoints: the fixed-rate baseline's one-segment velocity changes do not bound it)
             check_trajectory(robot, planner, sparse, state, goal, TimingOptions(), against_fixed_rate=False)
     assert tried >= 1

@@ -7,7 +7,9 @@ from rrc_opt import CUBE, CUBOID, Goal, InvalidInputError, Pose, State, evaluate
 from rrc_opt import geometry as se3
 from rrc_opt.grasp.grasp import MAX_PINCH_SPIN, Grasp, pinch_turn_check
 from rrc_opt.grasp.sampler import GraspOptions
-from rrc_opt.planning import Plan, Planner, PlanOptions
+from rrc_opt.planning import Plan, Planner, PlanOptions, PlanStats
+from rrc_opt.planning.timing_stage import time_plan
+from rrc_opt.traj.timing import TimingOptions
 from rrc_opt.planning.alignment import resting_orientation
 from rrc_opt.task import goal_cost as goal_cost_function
 from rrc_opt.traj.optimize import OptOptions
@@ -36,18 +38,18 @@ def problem(obj, level, seed, robot):
 def verify_path(robot, planner, plan, state, goal, substeps=4):
     """Independent re-verification of a returned path (nodes and edges at a finer resolution); for a
     regrasp plan, of both its paths, the second from the via pose on the floor."""
-    if plan.then is not None:
-        info = plan.stats["regrasp"]
-        via = plan.via
+    if plan.follow_up is not None:
+        info = plan.stats.regrasp
+        via = plan.set_down_pose
         corners = via.transform(planner.obj.corners)
         assert abs(corners[:, 2].min()) < 1e-9  # resting on the floor
         np.testing.assert_allclose(plan.positions[-1][:2], via.position[:2], atol=1e-12)
         assert se3.rotation_angle(plan.quaternions[-1], via.orientation) < 1e-9
-        first_goal = Goal(Pose(info["first_goal"], state.object_pose.orientation), 3, planner.obj)
-        check_path(robot, planner, plan, state, first_goal, info["first_cost"], info["first_tolerance"], substeps)
-        assert plan.cost == plan.then.cost and plan.tolerance == plan.then.tolerance
-        _OPTIONS[id(plan.then)] = _OPTIONS[id(plan)]
-        return verify_path(robot, planner, plan.then, State(state.q, np.zeros(9), via, planner.obj), goal, substeps)
+        first_goal = Goal(Pose(info.first_goal, state.object_pose.orientation), 3, planner.obj)
+        check_path(robot, planner, plan, state, first_goal, info.first_cost, info.first_tolerance, substeps)
+        assert plan.cost == plan.follow_up.cost and plan.tolerance == plan.follow_up.tolerance
+        _OPTIONS[id(plan.follow_up)] = _OPTIONS[id(plan)]
+        return verify_path(robot, planner, plan.follow_up, State(state.q, np.zeros(9), via, planner.obj), goal, substeps)
     return check_path(robot, planner, plan, state, goal, plan.cost, plan.tolerance, substeps)
 
 
@@ -121,7 +123,7 @@ def test_paths_pass_independent_verification(robot, planner, level, mode):
     found = 0
     for seed in range(6):
         state, goal = problem(planner.obj, level, seed, robot)
-        plan = planner.plan(state, goal, opts)
+        plan = planner.plan(state, goal, options=opts)
         _OPTIONS[id(plan)] = opts
         assert plan.status in ("success", "goal_not_reached", "budget_exceeded")
         if plan.found:
@@ -133,8 +135,8 @@ def test_paths_pass_independent_verification(robot, planner, level, mode):
                 assert plan.produced_by == "rrt" and len(plan.raw_positions) == len(plan.positions)
             else:
                 assert plan.produced_by in ("opt", "rrt+opt", "rrt")
-                stats = plan.stats if plan.then is None else plan.stats["regrasp"]["first"]  # a regrasp: its first plan
-                assert len(stats["opt_status"]) >= 1
+                stats = plan.stats if plan.follow_up is None else plan.stats.regrasp.first  # a regrasp: its first plan
+                assert len(stats.opt_status) >= 1
     assert found >= 5
 
 
@@ -144,7 +146,7 @@ def test_every_planner_variant_passes_independent_verification(robot, planner, v
     found = 0
     for seed in range(6):
         state, goal = problem(planner.obj, 4, seed, robot)
-        plan = planner.plan(state, goal, opts)
+        plan = planner.plan(state, goal, options=opts)
         _OPTIONS[id(plan)] = opts
         if plan.found:
             found += 1
@@ -159,18 +161,18 @@ def test_regrasp_plans_pass_independent_verification(robot, planner):
     found = 0
     for seed in range(4):
         state, goal = problem(planner.obj, 4, seed, robot)
-        plan = planner.plan(state, goal, opts)
+        plan = planner.plan(state, goal, options=opts)
         _OPTIONS[id(plan)] = opts
-        if plan.found and plan.then is not None:
+        if plan.found and plan.follow_up is not None:
             found += 1
             verify_path(robot, planner, plan, state, goal)
-            f = plan.stats["regrasp"]["fraction"]
+            f = plan.stats.regrasp.fraction
             assert f in opts.via_fractions
             expected = state.object_pose.position[:2] + f * (goal.pose.position[:2] - state.object_pose.position[:2])
             # The first plan ends inside its goal region around the via point (position cost <= tolerance).
-            assert np.linalg.norm(plan.via.position[:2] - expected) <= 2 * ARENA_RADIUS * 2 * opts.tolerance_max
-            assert plan.then.trajectory is not None and plan.trajectory is not None
-            assert plan.stats["time_total"] >= plan.stats["regrasp"]["then"]["time_total"]
+            assert np.linalg.norm(plan.set_down_pose.position[:2] - expected) <= 2 * ARENA_RADIUS * 2 * opts.tolerance_max
+            assert plan.follow_up.trajectory is not None and plan.trajectory is not None
+            assert plan.stats.time_total >= plan.stats.regrasp.follow_up.time_total
     assert found >= 3
 
 
@@ -178,12 +180,12 @@ def test_same_seed_same_plan(robot, planner):
     state, goal = problem(planner.obj, 4, 1, robot)
     # Limits by iterations and nodes, not by time, so that the machine's load cannot change the result.
     opts = PlanOptions(budget=20.0, seed=5, rrt=RRTOptions(budget=10.0), optimize=OptOptions(max_time=20.0))
-    a = planner.plan(state, goal, opts)
-    b = planner.plan(state, goal, opts)
+    a = planner.plan(state, goal, options=opts)
+    b = planner.plan(state, goal, options=opts)
     assert a.status == b.status
     np.testing.assert_array_equal(a.positions, b.positions)
     np.testing.assert_array_equal(a.joints, b.joints)
-    c = planner.plan(state, goal, PlanOptions(budget=20.0, seed=6, rrt=RRTOptions(budget=10.0), optimize=OptOptions(max_time=20.0)))
+    c = planner.plan(state, goal, options=PlanOptions(budget=20.0, seed=6, rrt=RRTOptions(budget=10.0), optimize=OptOptions(max_time=20.0)))
     assert c.status in ("success", "goal_not_reached", "budget_exceeded")
 
 
@@ -195,17 +197,17 @@ def test_unreachable_goal_fails_within_budget(robot):
     state = State(robot.default_q, np.zeros(9), Pose([0.0, 0.0, CUBE.min_height]), CUBE)
     goal = Goal(Pose([0.0, 0.0, 0.07], Rotation.from_euler("z", np.pi).as_quat()), 4, CUBE)
     opts = PlanOptions(budget=0.3, tolerance_min=1e-6, tolerance_max=1e-6)
-    plan = planner.plan(state, goal, opts)
+    plan = planner.plan(state, goal, options=opts)
     assert not plan.found
     assert plan.status in ("budget_exceeded", "goal_not_reached")
     assert plan.cost > 0.1
-    assert plan.stats["time_total"] - plan.stats.get("time_build", 0.0) < 0.3 + 0.2
+    assert plan.stats.time_total - plan.stats.time_build < 0.3 + 0.2
 
 
 def test_no_grasp_is_a_status(robot, planner):
     state, goal = problem(planner.obj, 3, 0, robot)
     opts = PlanOptions(budget=0.3, grasp=GraspOptions(use_heuristics=False, n_random=0, max_batches=1))
-    plan = planner.plan(state, goal, opts)
+    plan = planner.plan(state, goal, options=opts)
     assert plan.status == "no_feasible_grasp" and not plan.found and plan.grasp is None
 
 
@@ -213,16 +215,16 @@ def test_start_in_the_goal_region_is_a_status_and_a_still_path_is_not_timed(robo
     obj = planner.obj
     pose = Pose([0.01, -0.02, obj.min_height])
     state = State(robot.default_q, np.zeros(9), pose, obj)
-    plan = planner.plan(state, Goal(Pose([0.01, -0.02 + 0.005, obj.min_height]), 1, obj), PlanOptions())
+    plan = planner.plan(state, Goal(Pose([0.01, -0.02 + 0.005, obj.min_height]), 1, obj), options=PlanOptions())
     assert plan.status == "at_goal" and not plan.found and plan.grasp is None
     assert 0.0 < plan.cost <= plan.tolerance == PlanOptions().tolerance_min
     np.testing.assert_array_equal(plan.positions, [pose.position])
     # A found path that does not move (its start inside a grown goal region) gets no trajectory.
     grasp = next(planner.sampler(GraspOptions()).sample(pose, robot.default_q, 0))
     still = Plan("success", grasp, pose.position[None], pose.orientation[None], grasp.q[None], produced_by="rrt")
-    stats = {}
-    planner._time(still, PlanOptions(), stats)
-    assert stats["timing_status"] == "no_motion" and still.trajectory is None
+    stats = PlanStats()
+    still = time_plan(robot, planner.sampler(GraspOptions()), still, TimingOptions(), False, stats)
+    assert stats.timing_status == "no_motion" and still.trajectory is None
 
 
 def test_pinch_turn_check_against_rotation_vectors():
@@ -260,9 +262,9 @@ def test_pinch_turn_check_against_rotation_vectors():
 def test_start_infeasible_is_a_status(robot, planner):
     obj = planner.obj
     state = State(robot.default_q, np.zeros(9), Pose([0.0, 0.0, obj.min_height - 0.01]), obj)
-    plan = planner.plan(state, sample_goal(3, obj, 0), PlanOptions())
+    plan = planner.plan(state, sample_goal(3, obj, 0), options=PlanOptions())
     assert plan.status == "start_infeasible" and not plan.found
-    assert f"lowest corner z = {-0.01:.4f} m" in plan.stats["start_violation"]
+    assert f"lowest corner z = {-0.01:.4f} m" in plan.stats.start_violation
 
 
 def test_goal_cost_function_equals_evaluate_state(planner):
@@ -313,9 +315,10 @@ def test_start_touching_the_wall_is_moved_in_by_a_little(robot, planner, beyond,
     corners = start.transform(obj.corners)
     assert np.hypot(corners[:, 0], corners[:, 1]).max() == pytest.approx(ARENA_RADIUS + beyond, abs=1e-9)
     goal = Goal(Pose([x - 0.05, 0.0, 0.05], start.orientation), 2, obj)
-    plan = planner.plan(State(robot.default_q, np.zeros(9), start, obj), goal, PlanOptions(mode="rrt_only", timing=None))
+    plan = planner.plan(State(robot.default_q, np.zeros(9), start, obj), goal,
+                        options=PlanOptions(mode="rrt_only", timing=None))
     if not ok:
-        assert plan.status == "start_infeasible" and "corner radius" in plan.stats["start_violation"]
+        assert plan.status == "start_infeasible" and "corner radius" in plan.stats.start_violation
         return
     assert plan.status != "start_infeasible"
     if obj.long_axis_cost:  # (no grasp reaches the cuboid lying along the wall: the start check is what counts)

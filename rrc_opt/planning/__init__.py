@@ -1,5 +1,15 @@
-"""The grasp-planning loop and its parts (see :mod:`rrc_opt.planning.loop`)."""
+"""Planning: grasps, paths of object poses, their optimisation and timing.
 
-from .loop import MODES, PRODUCERS, REGRASP, STATUSES, Plan, Planner, PlanOptions, plan, planner_for
+- :mod:`.options`: :class:`PlanOptions`; :mod:`.result`: :class:`Plan`, :class:`PlanStats`.
+- :mod:`.loop`: the grasp-planning loop (:class:`Planner`, :func:`plan`); its parts: :mod:`.targets` (goal
+  targets, the RRT's random poses), :mod:`.schedule` (the order of grasps), :mod:`.regrasp` (set the object
+  down and go on), :mod:`.timing_stage` (TOPPRA timing, densification), :mod:`.verify` (path re-verification).
+- :mod:`.alignment`: resting orientations and the align steps of the episode loop.
+"""
 
-__all__ = ["Plan", "PlanOptions", "Planner", "plan", "planner_for", "STATUSES", "MODES", "PRODUCERS", "REGRASP"]
+from .loop import Planner, plan, planner_for
+from .options import MODES, REGRASP, Mode, PlanOptions, RegraspMode
+from .result import PRODUCERS, STATUSES, Plan, PlanStats, PlanStatus, Producer, RegraspStats
+
+__all__ = ["Plan", "PlanOptions", "PlanStats", "RegraspStats", "Planner", "plan", "planner_for", "STATUSES",
+           "MODES", "PRODUCERS", "REGRASP", "PlanStatus", "Producer", "Mode", "RegraspMode"]

@@ -1,0 +1,381 @@
+"""The episode's state machine: the primitives (approach, track, hold, place, release) and the loop that
+plans and chains them (see :mod:`rrc_opt.control.episode` for what an episode does)."""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
+
+from ..geometry import Pose, rotation_error
+from ..grasp.grasp import Grasp
+from ..model.mujoco_scene import MujocoScene
+from ..model.trifinger import TriFinger
+from ..planning import Plan, Planner
+from ..planning.alignment import alignment_steps
+from ..task import Goal, State, goal_cost
+from ..traj.trajectory import Trajectory
+from .controller import GraspController, ObjectReference
+from .options import EpisodeOptions
+
+__all__ = ["EpisodeRunner", "EpisodeOver", "orientation_correction"]
+
+logger = logging.getLogger("rrc_opt.control.episode")
+logger.addHandler(logging.NullHandler())
+
+Array = NDArray[np.float64]
+
+
+def orientation_correction(pose: Pose, goal: Goal) -> Array:
+    """(3,) rotation vector [rad], world frame, that turns ``pose`` to ``goal``'s orientation: the full
+    rotation for the cube, the shortest turn of the long axis (object y) onto the goal's for the cuboid."""
+    if not goal.obj.long_axis_cost:
+        return rotation_error(goal.pose.orientation, pose.orientation)
+    a, b = pose.rotation[:, 1], goal.pose.rotation[:, 1]
+    axis = np.cross(a, b)
+    s = float(np.linalg.norm(axis))
+    angle = math.atan2(s, float(a @ b))
+    return np.asarray(axis * (angle / s), dtype=float) if s > 1e-9 else np.zeros(3)
+
+
+class EpisodeOver(Exception):
+    """Raised inside the loop when the episode's steps are used up, or at the stop event."""
+
+
+@dataclass(frozen=True)
+class _Executable:
+    """A found plan with what executing it needs: its grasp and its timed trajectory."""
+
+    plan: Plan
+    grasp: Grasp
+    grasp_q: Array
+    trajectory: Trajectory
+
+    @property
+    def end_q(self) -> Array:
+        """(9,) joints at the end of the trajectory [rad]."""
+        return self.trajectory.q(self.trajectory.duration).copy()
+
+    @property
+    def end_pose(self) -> tuple[Array, Array]:
+        """Object position (3,) and quaternion (4,) at the end of the trajectory."""
+        return self.trajectory.object_pose(self.trajectory.duration)
+
+
+class EpisodeRunner:
+    """One episode on ``sim`` towards ``goal``; :meth:`run` until :class:`EpisodeOver`.
+
+    Attributes after the run: ``total_cost`` (summed per-step cost), ``steps``, ``plans``, ``drops``,
+    ``events`` ((simulated time [s], text) in order), ``trace`` ((time, cost) every 10 ms), ``t_plan``
+    (planning wall time [s]).
+    """
+
+    def __init__(self, sim: MujocoScene, goal: Goal, options: EpisodeOptions, planner: Planner) -> None:
+        self.sim, self.goal, self.o = sim, goal, options
+        self.planner = planner
+        self.robot: TriFinger = planner.robot
+        self.ctrl = GraspController(self.robot, sim.obj.mass, sim.obj.friction, options.control)
+        c = options.control
+        self.feedback = bool(c.kp_pos or c.kd_pos or c.kp_rot or c.kd_rot)  # object-pose references needed
+        self.cost = goal_cost(goal)
+        self.n_steps = int(round(options.duration / sim.model.opt.timestep))
+        self.dt = float(sim.model.opt.timestep)
+        self.steps = 0
+        self.pose = sim.object_pose()  # the object's pose after the last step
+        self.total_cost = 0.0
+        self.trace: list[tuple[float, float]] = []
+        self.events: list[tuple[float, str]] = []
+        self.plans: list[Plan] = []
+        self.drops = 0
+        self.preliminary = 0  # move-to-centre and align plans made
+        self.set_down = False  # the object was set down for a regrasp (and not dropped since)
+        self.t_plan = 0.0
+
+    # -------------------------------------------------------------- stepping
+    def log(self, text: str) -> None:
+        self.events.append((self.steps * self.dt, text))
+        logger.info("t=%.3f s: %s", self.steps * self.dt, text)
+        if self.o.stop_at is not None and text.startswith(self.o.stop_at):
+            raise EpisodeOver
+
+    def object_velocity(self) -> Array:
+        """(6,) measured object velocity, linear [m/s] and angular [rad/s], both world frame."""
+        v = self.sim.object_velocity()
+        v[3:] = self.pose.rotation @ v[3:]  # MuJoCo gives the angular part in the object frame
+        return v
+
+    def step(self, q_ref: Array, dq_ref: Array | None = None, ddq_ref: Array | None = None,
+             grasp: Grasp | None = None, acc: Array | None = None, force_scale: float = 1.0,
+             reference: ObjectReference | None = None) -> Pose:
+        if self.steps >= self.n_steps:
+            raise EpisodeOver
+        sim = self.sim
+        vel = self.object_velocity() if reference is not None else None
+        tau = self.ctrl.torques(sim.joint_positions(), sim.joint_velocities(), q_ref, dq_ref, ddq_ref, grasp,
+                                self.pose, acc, force_scale, vel, reference)
+        sim.set_torques(tau)
+        sim.step()
+        self.steps += 1
+        self.pose = pose = sim.object_pose()
+        c = self.cost(pose.position, pose.orientation)
+        self.total_cost += c
+        if self.steps % 10 == 0:
+            self.trace.append((self.steps * self.dt, c))
+        return pose
+
+    def hold(self, q_ref: Array, duration: float, grasp: Grasp | None = None) -> None:
+        for _ in range(max(1, int(round(duration / self.dt)))):
+            self.step(q_ref, grasp=grasp)
+
+    def move(self, q0: Array, q1: Array, duration: float, grasp: Grasp | None = None, force_scale: float = 0.0) -> None:
+        """Minimum-jerk joint move from q0 to q1."""
+        n = max(1, int(round(duration / self.dt)))
+        d = q1 - q0
+        for i in range(1, n + 1):
+            u = i / n
+            s = u**3 * (10 - 15 * u + 6 * u * u)
+            sd = 30 * u * u * (1 - u) ** 2 / duration
+            sdd = 60 * u * (1 - u) * (1 - 2 * u) / duration**2
+            self.step(q0 + s * d, sd * d, sdd * d, grasp, None, force_scale)
+
+    # -------------------------------------------------------------- phases
+    def state(self) -> State:
+        sim = self.sim
+        return State(sim.joint_positions().copy(), sim.joint_velocities().copy(), sim.object_pose(), sim.obj)
+
+    def plan(self, goal: Goal, preliminary: bool = False) -> Plan:
+        k = len(self.plans)
+        # After a set-down for a regrasp, plan straight on (no regrasp after a regrasp); move-to-centre and
+        # align steps are single grasps (on a failure the next plan starts from where the object lies).
+        opts = dataclasses.replace(self.o.plan, seed=self.o.plan.seed + 1000 * k)
+        if self.set_down or preliminary:
+            opts = dataclasses.replace(opts, regrasp="never")
+        t = time.perf_counter()
+        plan = self.planner.plan(self.state(), goal, options=opts)
+        dt = time.perf_counter() - t
+        self.t_plan += dt
+        self.plans.append(plan)
+        self.log(f"plan {k + 1}: {plan.status} by {plan.produced_by or '-'}, cost {plan.cost:.4f}, "
+                 f"{1e3 * plan.stats.time_total:.0f} ms")
+        if self.o.count_planning_time:
+            self.hold(self.sim.joint_positions().copy(), dt)
+        return plan
+
+    def approach(self, ex: _Executable) -> None:
+        """The active fingertips above their pre-grasp points, down to them and in to the contacts; then the
+        forces ramp up."""
+        grasp, pose = ex.grasp, ex.plan.poses[0]
+        q = self.sim.joint_positions().copy()
+        act = grasp.active
+        inward = grasp.points - grasp.normals * (grasp.tip_radius + self.o.approach_clearance)
+        pre = inward @ pose.rotation.T + pose.position
+        legs = []
+        seed = q
+        for targets in (pre + [0.0, 0.0, self.o.approach_lift], pre):
+            r = self.robot.ik(targets, seed=seed, active=act)
+            if r.found:
+                legs.append(r.q)
+                seed = r.q
+        legs.append(ex.grasp_q)
+        for q1 in legs:
+            q1 = np.where(np.repeat(act, 3), q1, q)
+            self.move(q, q1, self.o.approach_time)
+            q = q1
+        self.hold(q, self.o.grasp_ramp)  # let the tips settle on the contacts
+        n = max(1, int(round(self.o.grasp_ramp / self.dt)))
+        for i in range(1, n + 1):
+            self.step(q, grasp=grasp, force_scale=i / n)
+
+    def track(self, ex: _Executable) -> bool:
+        """Follow the trajectory; False when the object was dropped."""
+        S = ex.trajectory.sample(1.0 / self.dt)
+        P, Q = S["positions"], S["quaternions"]
+        acc = np.zeros_like(P)
+        vel = np.zeros((len(P), 6))  # reference velocity: linear, angular (world), forward differences
+        if len(P) >= 3:
+            acc[1:-1] = (P[2:] - 2 * P[1:-1] + P[:-2]) / self.dt**2
+        if self.feedback:
+            for i in range(len(P) - 1):
+                vel[i, :3] = (P[i + 1] - P[i]) / self.dt
+                vel[i, 3:] = rotation_error(Q[i + 1], Q[i]) / self.dt
+        g = ex.grasp
+        for i in range(len(S["t"])):
+            ref = ObjectReference(Pose(P[i], Q[i]), vel[i], acc[i]) if self.feedback else None
+            pose = self.step(S["q"][i], S["dq"][i], S["ddq"][i], g, acc[i], reference=ref)
+            if np.linalg.norm(pose.position - P[i]) > self.o.drop_distance:
+                return False
+        return True
+
+    def hold_at_goal(self, ex: _Executable) -> bool:
+        """Hold until the episode ends, adjusting the tips; False when the object was dropped."""
+        g = ex.grasp
+        q_ref = ex.end_q
+        held = Pose(*ex.end_pose)  # where the tips' reference holds the object
+        period = max(1, int(round(self.o.tip_period / self.dt))) if self.o.tip_period > 0 else 0
+        turn = self.o.tip_rotation_gain if self.goal.level == 4 else 0.0
+        i = 0
+        while True:
+            pose = self.step(q_ref, grasp=g, reference=ObjectReference(held) if self.feedback else None)
+            i += 1
+            if np.linalg.norm(pose.position - held.position) > self.o.drop_distance:
+                return False
+            if period and i % period == 0 and (self.o.tip_gain > 0 or turn > 0):
+                shift = self.o.tip_gain * (self.goal.pose.position - pose.position)
+                tips = self.robot.fingertip_positions(q_ref)
+                quat = held.orientation
+                if turn > 0:  # turn the tips about the object's centre
+                    rotvec = turn * orientation_correction(pose, self.goal)
+                    rotvec *= min(1.0, self.o.tip_max_rotation / max(float(np.linalg.norm(rotvec)), 1e-12))
+                    turn_by = Rotation.from_rotvec(rotvec)
+                    tips = turn_by.apply(tips - pose.position) + pose.position
+                    quat = (turn_by * Rotation.from_quat(quat)).as_quat()
+                r = self.robot.ik(tips + shift, seed=q_ref, active=g.active)
+                if r.found and np.max(np.abs(r.q - q_ref)) < 0.2:
+                    q_ref = r.q
+                    held = Pose(held.position + shift, quat)
+
+    def goal_is_carried(self, goal: Goal) -> bool:
+        return goal.level == 1 and self.o.carry_height > 0.0
+
+    def carried(self, goal: Goal) -> Goal:
+        """The goal to plan to: a goal on the floor (level 1) raised by ``carry_height``, so that the object
+        is carried, not dragged over the floor; other goals unchanged."""
+        if not self.goal_is_carried(goal):
+            return goal
+        p = goal.pose.position + [0.0, 0.0, self.o.carry_height]
+        return Goal(Pose(p, goal.pose.orientation), 3, goal.obj)
+
+    def place(self, ex: _Executable, height: float) -> bool:
+        """Lower the held object by ``height`` [m] onto the floor; False when it was dropped."""
+        q = ex.end_q
+        tips = self.robot.fingertip_positions(q) - [0.0, 0.0, height]
+        r = self.robot.ik(tips, seed=q, active=ex.grasp.active)
+        if r.found:
+            self.move(q, np.where(np.repeat(ex.grasp.active, 3), r.q, q), self.o.approach_time, ex.grasp, 1.0)
+        p_end = ex.end_pose[0] - [0.0, 0.0, height]
+        return bool(np.linalg.norm(self.sim.object_pose().position - p_end) <= self.o.drop_distance)
+
+    def wait_released(self, goal: Goal) -> bool:
+        """Keep the fingers still until the episode ends; False when the object leaves the goal (re-plan)."""
+        q = self.sim.joint_positions().copy()
+        i = 0
+        while True:
+            pose = self.step(q)
+            i += 1
+            if i % 100 == 0 and np.linalg.norm(pose.position - goal.pose.position) > self.o.drop_distance:
+                return False
+
+    def release(self, grasp: Grasp | None, q_back: Array) -> None:
+        """Forces off, the active tips back along their normals and up, the fingers to ``q_back``; then
+        wait (at most ``settle_time``) for the object to rest."""
+        q = self.sim.joint_positions().copy()
+        if grasp is not None:
+            n = max(1, int(round(self.o.grasp_ramp / self.dt)))
+            pose = self.sim.object_pose()
+            for i in range(n):
+                self.step(q, grasp=grasp, force_scale=1.0 - (i + 1) / n)
+            out = (grasp.normals @ pose.rotation.T) * self.o.approach_clearance  # inward normals: step back
+            tips = self.robot.fingertip_positions(q)
+            for targets in (tips - out, tips - out + [0.0, 0.0, self.o.approach_lift]):
+                r = self.robot.ik(targets, seed=q, active=grasp.active)
+                if r.found:
+                    q1 = np.where(np.repeat(grasp.active, 3), r.q, q)
+                    self.move(q, q1, self.o.approach_time)
+                    q = q1
+        self.move(q, q_back, 2 * self.o.approach_time)
+        t_end = self.steps * self.dt + self.o.settle_time
+        while self.steps * self.dt < t_end:
+            self.step(q_back)
+            if np.linalg.norm(self.sim.object_velocity()) < 0.01:
+                break
+
+    def preliminary_goal(self, goal: Goal) -> Goal:
+        """The goal of the next plan: ``goal``, or a goal on the floor at the centre that the object is
+        moved to and released at first (move-to-centre; for level 4 also aligned with ``goal``)."""
+        pose = self.sim.object_pose()
+        obj = self.sim.obj
+        if self.preliminary >= self.o.max_preliminary or self.set_down:
+            return goal
+        if goal.level == 4 and self.o.align_tolerance is not None:
+            # The cube: face and yaw; the cuboid: yaw. In steps the grasps can make (tilts, turns).
+            steps = alignment_steps(pose.orientation, goal.pose.orientation, obj)
+            centre = [0.0, 0.0, float(obj.min_height)]
+            if steps and goal_cost(Goal(Pose(centre, steps[-1]), 4, obj))(
+                    pose.position, pose.orientation) > self.o.align_tolerance:
+                self.preliminary += 1
+                self.log(f"aligning the object with the goal at the centre ({len(steps)} step"
+                         f"{'s' if len(steps) > 1 else ''} to go)")
+                return Goal(Pose(centre, steps[0]), 4, obj)
+        if (self.o.centre_radius is not None and goal.level > 1
+                and math.hypot(pose.position[0], pose.position[1]) > self.o.centre_radius):
+            self.preliminary += 1
+            self.log("moving the object to the centre")
+            return Goal(Pose([0.0, 0.0, float(obj.min_height)]), 1, obj)
+        return goal
+
+    def run(self) -> None:
+        q_home = self.sim.joint_positions().copy()
+        final_goal = self.goal
+        uncounted = 0  # plans from outside the workspace (they do not count towards max_plans)
+        while len(self.plans) - uncounted < self.o.max_plans:
+            target = self.preliminary_goal(final_goal)
+            centring = target is not final_goal
+            plan = self.plan(self.carried(target), centring)
+            if plan.status == "at_goal" or (plan.found and plan.stats.timing_status == "no_motion"):
+                if centring:  # close enough to the preliminary goal: on to the goal itself
+                    self.preliminary = self.o.max_preliminary
+                    continue
+                self.log("the object lies in the goal region; waiting")
+                if self.wait_released(target):
+                    return
+                continue
+            if plan.status == "start_infeasible":  # e.g. lying on a fingertip or against the wall
+                self.log(f"the object lies outside the workspace ({plan.stats.start_violation}); "
+                         "fingers home, waiting")
+                uncounted += 1
+                self.release(None, q_home)
+                self.hold(q_home, 0.5)
+                continue
+            if not plan.found or plan.trajectory is None or plan.grasp is None or plan.grasp.q is None:
+                self.log("no executable plan; waiting")
+                self.hold(self.sim.joint_positions().copy(), 0.5)
+                continue
+            ex = _Executable(plan, plan.grasp, plan.grasp.q, plan.trajectory)
+            self.approach(ex)
+            self.log("grasped")
+            if self.track(ex):
+                if plan.set_down_pose is not None:  # a regrasp: set the object down, then plan again
+                    if self.place(ex, float(plan.positions[-1][2] - plan.set_down_pose.position[2])):
+                        self.log("set down for a regrasp")
+                        self.release(ex.grasp, q_home)
+                        self.set_down = True
+                        continue
+                elif self.goal_is_carried(target):
+                    if self.place(ex, self.o.carry_height):
+                        self.release(ex.grasp, q_home)
+                        if centring:
+                            continue
+                        self.log("placed at the goal; waiting")
+                        if self.wait_released(target):
+                            return
+                        continue
+                elif centring:
+                    self.log("at the centre; releasing")
+                    self.release(ex.grasp, q_home)
+                    continue
+                else:
+                    self.log("trajectory done; holding")
+                    if self.hold_at_goal(ex):
+                        return
+            self.drops += 1
+            self.set_down = False
+            self.log("object dropped; releasing")
+            self.release(ex.grasp, q_home)
+        self.log(f"{self.o.max_plans} plans used; holding still")
+        self.hold(self.sim.joint_positions().copy(), self.o.duration)

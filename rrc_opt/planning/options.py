@@ -1,0 +1,125 @@
+"""Options of the grasp-planning loop (:class:`PlanOptions`)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal, get_args
+
+import numpy as np
+
+from ..errors import InvalidInputError
+from ..grasp.sampler import GraspOptions
+from ..traj.optimize import OptOptions
+from ..traj.rrt import RRTOptions
+from ..traj.timing import TimingOptions
+
+__all__ = ["PlanOptions", "Mode", "RegraspMode", "MODES", "REGRASP"]
+
+Mode = Literal["opt_first", "rrt_then_opt", "rrt_only"]
+"""How a path is made for a grasp (see :attr:`PlanOptions.mode`)."""
+RegraspMode = Literal["auto", "never", "always"]
+"""When a regrasp is planned (see :attr:`PlanOptions.regrasp`)."""
+MODES: tuple[Mode, ...] = get_args(Mode)
+REGRASP: tuple[RegraspMode, ...] = get_args(RegraspMode)
+
+
+def _is_number(v: object) -> bool:
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _is_integer(v: object, low: int) -> bool:
+    return isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= low
+
+
+@dataclass(frozen=True)
+class PlanOptions:
+    """Options of :func:`~rrc_opt.planning.plan` (validated when built).
+
+    Attributes:
+        budget: wall-time limit of the whole loop [s]. Building an optimisation problem on its first
+            use (about a second, once per process; see :meth:`~rrc_opt.planning.Planner.prepare`) is not
+            counted.
+        grasp_share: share of the budget for sampling grasps; grasps that also hold
+            at the goal (IK and collision-free there) are tried first.
+        max_attempts: grasps tried at most.
+        tolerance_min, tolerance_max: goal-region size for the first and the last attempt [RRC cost].
+        seed: seed of the loop's random generator (same seed, same plan, budgets permitting).
+        rrt: :class:`~rrc_opt.traj.rrt.RRTOptions` (its ``budget`` caps each search).
+        grasp: :class:`~rrc_opt.grasp.sampler.GraspOptions`.
+        mode: ``"opt_first"`` (for each grasp, optimise a straight-line guess first;
+            RRT + optimisation when that fails), ``"rrt_then_opt"`` (RRT, shortcut,
+            optimise) or ``"rrt_only"`` (RRT and shortcut).
+        optimize: :class:`~rrc_opt.traj.optimize.OptOptions`.
+        timing: :class:`~rrc_opt.traj.timing.TimingOptions` for the TOPPRA stage, or None to skip it.
+        time_raw: also time the raw (RRT) path when the final path is an optimised one.
+        regrasp: one of :data:`REGRASP`. ``"auto"``: when no grasp that holds the object at both the
+            start and the goal turns up within ``regrasp_after`` of the budget, plan a regrasp: carry the
+            object to a pose on the floor, set it down, and plan from there (see
+            :attr:`~rrc_opt.planning.Plan.follow_up`); when none is found, the search for a single grasp
+            goes on. ``"never"``; ``"always"``: plan the regrasp first (for comparisons).
+        regrasp_after: share of the budget after which ``"auto"`` plans a regrasp (at most
+            ``grasp_share``: the goal-holding search ends there).
+        via_fractions: where the set-down poses lie, tried in turn: the start's position moved by these
+            fractions of the way to the goal's (x, y), on the floor, in the start orientation.
+        via_lift: height [m] above the set-down pose that the first plan ends at (the object is carried,
+            not dragged over the floor, and then lowered by this much).
+    """
+
+    budget: float = 1.0
+    grasp_share: float = 0.35
+    max_attempts: int = 10
+    tolerance_min: float = 0.01
+    tolerance_max: float = 0.73
+    seed: int = 0
+    rrt: RRTOptions = field(default_factory=RRTOptions)
+    grasp: GraspOptions = field(default_factory=GraspOptions)
+    mode: Mode = "opt_first"
+    optimize: OptOptions = field(default_factory=OptOptions)
+    timing: TimingOptions | None = field(default_factory=TimingOptions)
+    time_raw: bool = False
+    regrasp: RegraspMode = "auto"
+    regrasp_after: float = 0.15
+    via_fractions: tuple[float, ...] = (0.6, 0.3)
+    via_lift: float = 0.015
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise InvalidInputError(f"mode must be one of {MODES}, got {self.mode!r}")
+        if not isinstance(self.optimize, OptOptions):
+            raise InvalidInputError(f"optimize must be OptOptions, got {type(self.optimize).__name__}")
+        if self.timing is not None and not isinstance(self.timing, TimingOptions):
+            raise InvalidInputError(f"timing must be TimingOptions or None, got {type(self.timing).__name__}")
+        if not (_is_number(self.budget) and self.budget > 0):
+            raise InvalidInputError(f"budget must be a finite number > 0 s, got {self.budget!r}")
+        if not (_is_number(self.grasp_share) and 0.0 < self.grasp_share <= 1.0):
+            raise InvalidInputError(f"grasp_share must lie in (0, 1], got {self.grasp_share!r}")
+        if not _is_integer(self.max_attempts, 1):
+            raise InvalidInputError(f"max_attempts must be an integer >= 1, got {self.max_attempts!r}")
+        if not _is_integer(self.seed, 0):
+            raise InvalidInputError(f"seed must be an integer >= 0, got {self.seed!r}")
+        if not (_is_number(self.tolerance_min) and _is_number(self.tolerance_max)
+                and 0 < self.tolerance_min <= self.tolerance_max):
+            raise InvalidInputError(
+                f"need 0 < tolerance_min <= tolerance_max, got {self.tolerance_min!r}, {self.tolerance_max!r}"
+            )
+        if not isinstance(self.rrt, RRTOptions) or not isinstance(self.grasp, GraspOptions):
+            raise InvalidInputError("rrt must be RRTOptions and grasp GraspOptions")
+        if not (_is_number(self.regrasp_after) and 0.0 < self.regrasp_after <= 1.0):
+            raise InvalidInputError(f"regrasp_after must lie in (0, 1], got {self.regrasp_after!r}")
+        if self.regrasp not in REGRASP:
+            raise InvalidInputError(f"regrasp must be one of {REGRASP}, got {self.regrasp!r}")
+        fr = self.via_fractions
+        if not (isinstance(fr, tuple) and all(_is_number(f) and 0.0 < f <= 1.0 for f in fr)):
+            raise InvalidInputError(f"via_fractions must be a tuple of numbers in (0, 1], got {fr!r}")
+        if not (_is_number(self.via_lift) and 0.0 <= self.via_lift <= 0.05):
+            raise InvalidInputError(f"via_lift must lie in [0, 0.05] m, got {self.via_lift!r}")
+        if not isinstance(self.time_raw, bool):
+            raise InvalidInputError(f"time_raw must be a bool, got {self.time_raw!r}")
+
+    def tolerance(self, attempt: int) -> float:
+        """Goal-region size [RRC cost] of attempt ``attempt`` (0-based)."""
+        if self.max_attempts == 1:
+            return self.tolerance_min
+        f = min(attempt, self.max_attempts - 1) / (self.max_attempts - 1)
+        return float(self.tolerance_min * (self.tolerance_max / self.tolerance_min) ** f)

@@ -1,0 +1,107 @@
+"""The planning loop's timing stage: a found path timed by TOPPRA, densified where the timed splines
+leave the contacts.
+
+The timed path is a spline through the waypoints; where its fingertips stray more than
+:data:`MAX_CONTACT_DRIFT` from the contacts between waypoints, midpoints held by IK are inserted (at most
+:data:`DENSIFY_ROUNDS` times) and the path is timed again.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
+
+from ..geometry import Pose, interpolate
+from ..grasp.grasp import Grasp
+from ..grasp.sampler import GraspSampler
+from ..model.trifinger import TriFinger
+from ..traj.timing import DUPLICATE_TOLERANCE, TimingOptions, time_parametrize
+from ..traj.trajectory import Trajectory
+from .result import Plan, PlanStats
+
+__all__ = ["time_plan", "spline_drift", "densify", "MAX_CONTACT_DRIFT", "DENSIFY_ROUNDS"]
+
+Array = NDArray[np.float64]
+
+MAX_CONTACT_DRIFT = 1e-3
+"""Largest fingertip distance [m] from its contact on a timed trajectory before the path is densified."""
+DENSIFY_ROUNDS = 2
+"""Densifications of a path at most."""
+
+
+def time_plan(robot: TriFinger, sampler: GraspSampler, plan: Plan, timing: TimingOptions, time_raw: bool,
+              stats: PlanStats) -> Plan:
+    """``plan`` with its trajectory (and, with ``time_raw``, its raw trajectory) timed; the path densified
+    where needed (see the module docstring). Records the stage's status, drift and time in ``stats``."""
+    t = time.perf_counter()
+    grasp = plan.grasp
+    assert grasp is not None  # a found plan has a grasp
+    P, Q, J = plan.positions, plan.quaternions, plan.joints
+    if np.max(np.abs(J - J[0])) <= DUPLICATE_TOLERANCE:  # the start lay inside the goal region
+        stats.timing_status = "no_motion"
+        stats.time_timing = time.perf_counter() - t
+        return plan
+    for rounds in range(DENSIFY_ROUNDS + 1):
+        res = time_parametrize(J, P, Q, robot, timing)
+        if not res.found or res.trajectory is None:
+            break
+        drift = spline_drift(robot, res.trajectory, grasp)
+        stats.timing_drift = drift
+        if drift <= MAX_CONTACT_DRIFT or rounds == DENSIFY_ROUNDS:
+            break
+        P, Q, J = densify(sampler, grasp, P, Q, J)
+    changes: dict[str, object] = {}
+    if len(P) != len(plan.positions):
+        stats.timing_densified = len(P) - len(plan.positions)
+        if plan.produced_by == "rrt":
+            changes.update(raw_positions=P, raw_quaternions=Q, raw_joints=J)
+        changes.update(positions=P, quaternions=Q, joints=J)
+    stats.timing_status = res.status
+    trajectory = res.trajectory if res.found else None
+    changes["trajectory"] = trajectory
+    if plan.produced_by == "rrt":
+        changes["raw_trajectory"] = trajectory
+    elif time_raw and len(plan.raw_joints) >= 2:
+        raw = time_parametrize(plan.raw_joints, plan.raw_positions, plan.raw_quaternions, robot, timing)
+        changes["raw_trajectory"] = raw.trajectory if raw.found else None
+        stats.raw_timing_status = raw.status
+    stats.time_timing = time.perf_counter() - t
+    return dataclasses.replace(plan, **changes)  # type: ignore[arg-type]  # keys are Plan fields
+
+
+def spline_drift(robot: TriFinger, traj: Trajectory, grasp: Grasp) -> float:
+    """Largest distance [m] of an active fingertip from its contact on ``traj`` at a quarter, half and
+    three quarters of every waypoint interval (where the splines stray most)."""
+    tw = np.unique(traj.waypoint_times)
+    ts = (tw[:-1, None] + np.diff(tw)[:, None] * np.array([0.25, 0.5, 0.75])).ravel()
+    tips = robot.fingertip_positions_batch(traj.q(ts))
+    pos, quat = traj.object_pose(ts)
+    R = Rotation.from_quat(quat).as_matrix()
+    local = grasp.points - grasp.normals * grasp.tip_radius
+    targets = np.einsum("mij,kj->mki", R, local) + pos[:, None, :]
+    return float(np.max(np.linalg.norm(tips[:, grasp.active] - targets[:, grasp.active], axis=2)))
+
+
+def densify(sampler: GraspSampler, grasp: Grasp, P: Array, Q: Array, J: Array) -> tuple[Array, Array, Array]:
+    """The path with a midpoint inserted in every interval: the interpolated pose, held by IK seeded from
+    the mean of the neighbours' joints (the mean itself where IK or the collision check fails there, or
+    where IK lands farther from the mean than half the neighbours' joint distance + 0.05 rad)."""
+    n = len(P)
+    Pm, Qm = np.empty((n - 1, 3)), np.empty((n - 1, 4))
+    for i in range(n - 1):
+        a, b = interpolate(P[i], Q[i], P[i + 1], Q[i + 1], [0.5])
+        Pm[i], Qm[i] = a[0], b[0]
+    Jm = np.empty((n - 1, 9))
+    for i in range(n - 1):
+        seed = 0.5 * (J[i] + J[i + 1])
+        j = sampler.realise(grasp, Pose(Pm[i], Qm[i]), seed)
+        near = 0.5 * float(np.max(np.abs(J[i + 1] - J[i]))) + 0.05  # on the same IK branch as the chord
+        Jm[i] = seed if j is None or np.max(np.abs(j - seed)) > near else j
+    out = (np.empty((2 * n - 1, 3)), np.empty((2 * n - 1, 4)), np.empty((2 * n - 1, 9)))
+    for X, A, M in zip(out, (P, Q, J), (Pm, Qm, Jm)):
+        X[0::2], X[1::2] = A, M
+    return out

@@ -1,0 +1,175 @@
+"""The episode loop: plan, approach, grasp, track, hold, re-plan; move-to-centre, align and regrasp, in
+MuJoCo at 1 kHz."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from rrc_opt import CUBE, CUBOID, InvalidInputError, Pose, State, sample_goal, sample_initial_pose
+from rrc_opt.control import ControlOptions, EpisodeOptions, plan_and_execute
+from rrc_opt.control.episode import orientation_correction
+from rrc_opt.model.mujoco_scene import build_scene
+from rrc_opt.planning import PlanOptions
+from rrc_opt.traj.optimize import OptOptions
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return build_scene("cube")
+
+
+def test_orientation_correction_turns_the_object_onto_the_goal():
+    rng = np.random.default_rng(7)
+    for obj in (CUBE, CUBOID):
+        for _ in range(10):
+            pose = Pose([0.0, 0.0, 0.05], Rotation.random(random_state=rng).as_quat())
+            goal = sample_goal(4, obj, rng)
+            turned = Rotation.from_rotvec(orientation_correction(pose, goal)) * Rotation.from_quat(pose.orientation)
+            if obj.long_axis_cost:  # the long axis onto the goal's, by the smallest turn
+                y, y_goal = turned.apply([0, 1.0, 0]), goal.pose.rotation[:, 1]
+                np.testing.assert_allclose(y, y_goal, atol=1e-9)
+                angle = np.linalg.norm(orientation_correction(pose, goal))
+                assert angle == pytest.approx(np.arccos(np.clip(pose.rotation[:, 1] @ y_goal, -1, 1)))
+            else:
+                np.testing.assert_allclose(turned.as_matrix(), goal.pose.rotation, atol=1e-9)
+
+
+def test_episode_options_are_checked():
+    for bad in (dict(duration=0.0), dict(drop_distance=-1.0), dict(tip_gain=1.5), dict(max_plans=0),
+                dict(centre_radius=-0.1), dict(plan="fast"), dict(max_preliminary=1.5),
+                dict(tip_rotation_gain=-0.1), dict(tip_rotation_gain=True), dict(tip_max_rotation=-1.0)):
+        with pytest.raises(InvalidInputError):
+            EpisodeOptions(**bad)
+
+
+def test_plan_and_execute_rejects_bad_input(robot):
+    state = State(robot.default_q, np.zeros(9), Pose([0, 0, CUBE.min_height]), CUBE)
+    goal = sample_goal(2, CUBE, 0)
+    with pytest.raises(InvalidInputError):
+        plan_and_execute(state, "goal")
+    with pytest.raises(InvalidInputError):
+        plan_and_execute(state, sample_goal(2, CUBOID, 0))
+    with pytest.raises(InvalidInputError):
+        plan_and_execute(state, goal, sim=build_scene("cuboid"))
+    with pytest.raises(InvalidInputError):
+        plan_and_execute(state, goal, options=PlanOptions())
+
+
+# Iteration- and node-limited planning, no planning time on the simulated clock: the same episode each run.
+_DETERMINISTIC = dict(plan=PlanOptions(budget=30.0, optimize=OptOptions(max_time=20.0)), count_planning_time=False)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_cube_level_2_episode_lifts_the_cube_to_the_goal(robot, scene, seed):
+    rng = np.random.default_rng(seed)
+    start = sample_initial_pose(CUBE, rng)
+    goal = sample_goal(2, CUBE, rng)
+    state = State(robot.default_q, np.zeros(9), start, CUBE)
+    res = plan_and_execute(state, goal, options=EpisodeOptions(duration=12.0, **_DETERMINISTIC), sim=scene)
+    assert res.steps == 12000
+    assert res.final_cost < 0.01  # the cube is held within ~2 mm of the goal at the end
+    assert res.events[-1][1] == "episode over"
+    times = [t for t, _ in res.events]
+    assert times == sorted(times)
+    assert any(text == "trajectory done; holding" for _, text in res.events)
+    far = np.hypot(*start.position[:2]) > EpisodeOptions().centre_radius
+    assert any(text == "moving the object to the centre" for _, text in res.events) == far
+    # The reward is minus the summed per-step cost: its mean lies within the costs sampled every 10 ms.
+    trace = res.cost_trace
+    assert trace.shape == (1200, 2)
+    assert trace[:, 1].min() - 1e-9 <= res.mean_cost <= trace[:, 1].max() + 1e-9
+    assert res.reward == pytest.approx(-10.0 * trace[:, 1].sum(), rel=0.02)
+    assert res.reward > -0.5 * 12000 * trace[0, 1]  # better than holding the start pose for the episode
+
+
+def test_cube_level_2_episode_with_object_pose_feedback(robot, scene):
+    """The feedback path of the episode (object references along the trajectory and while holding) runs
+    end to end and still brings the cube to the goal."""
+    rng = np.random.default_rng(0)
+    start = sample_initial_pose(CUBE, rng)
+    goal = sample_goal(2, CUBE, rng)
+    control = ControlOptions(kp_pos=20.0, kd_pos=0.5, kp_rot=0.05, kd_rot=0.002)
+    res = plan_and_execute(State(robot.default_q, np.zeros(9), start, CUBE), goal,
+                           options=EpisodeOptions(duration=12.0, control=control, **_DETERMINISTIC), sim=scene)
+    assert res.final_cost < 0.01 and res.drops == 0
+    assert any(text == "trajectory done; holding" for _, text in res.events)
+
+
+def test_cube_level_1_episode_carries_places_and_lets_go(robot, scene):
+    rng = np.random.default_rng(0)
+    start = sample_initial_pose(CUBE, rng)
+    goal = sample_goal(1, CUBE, rng)
+    state = State(robot.default_q, np.zeros(9), start, CUBE)
+    res = plan_and_execute(state, goal, options=EpisodeOptions(duration=10.0, **_DETERMINISTIC), sim=scene)
+    assert "placed at the goal; waiting" in [text for _, text in res.events]
+    assert res.final_cost < 0.02  # resting on the floor within ~8 mm of the goal
+    assert abs(res.final_pose.position[2] - CUBE.min_height) < 1e-3
+    m, d = scene.model, scene.data
+    obj = m.geom("object").id
+    fingers = {m.body(f"finger_lower_link_{n}").id for n in ("0", "120", "240")}
+    touching = [i for i in range(d.ncon) if obj in (d.contact[i].geom1, d.contact[i].geom2)
+                and {m.geom_bodyid[d.contact[i].geom1], m.geom_bodyid[d.contact[i].geom2]} & fingers]
+    assert not touching  # released: no finger touches the cube
+
+
+def test_cube_regrasp_episode_sets_down_at_the_via_pose_and_goes_on(robot, scene):
+    # Every first plan regrasps ("always"): the cube is carried to the via pose, set down, released, and
+    # the next plan (from where it lies, no regrasp) lifts it to the goal.
+    rng = np.random.default_rng(4)
+    goal = sample_goal(2, CUBE, rng)
+    start = Pose([0.01, -0.01, CUBE.min_height], Rotation.from_euler("z", 0.3).as_quat())
+    state = State(robot.default_q, np.zeros(9), start, CUBE)
+    opts = EpisodeOptions(duration=14.0, plan=dataclasses.replace(_DETERMINISTIC["plan"], regrasp="always"),
+                          count_planning_time=False)
+    res = plan_and_execute(state, goal, options=opts, sim=scene)
+    texts = [text for _, text in res.events]
+    assert "set down for a regrasp" in texts and "trajectory done; holding" in texts
+    first, second = res.plans[0], res.plans[1]
+    assert first.follow_up is not None and second.follow_up is None
+    # The second plan starts where the cube was set down: at the via pose, resting on the floor.
+    p = second.positions[0]
+    assert np.linalg.norm(p[:2] - first.set_down_pose.position[:2]) < 0.01
+    assert abs(p[2] - CUBE.min_height) < 2e-3
+    assert res.final_cost < 0.01
+
+
+def test_plans_from_outside_the_workspace_do_not_use_up_the_plans(robot, scene):
+    """The cube starts above the height limit (outside the workspace): that plan fails as start_infeasible
+    and does not count; once the cube has fallen to the floor, the one plan allowed is made."""
+    rng = np.random.default_rng(0)
+    start = sample_initial_pose(CUBE, rng)
+    start = Pose(start.position + [0.0, 0.0, 0.12], start.orientation)
+    goal = sample_goal(1, CUBE, rng)
+    opts = EpisodeOptions(duration=4.0, max_plans=1, **_DETERMINISTIC)
+    res = plan_and_execute(State(robot.default_q, np.zeros(9), start, CUBE), goal, options=opts, sim=scene)
+    statuses = [p.status for p in res.plans]
+    assert statuses[0] == "start_infeasible" and len(statuses) >= 2
+    assert statuses[-1] != "start_infeasible" and statuses.count("start_infeasible") == len(statuses) - 1
+    assert any("outside the workspace" in text for _, text in res.events)
+
+
+def test_cube_level_4_episode_aligns_in_tilts_and_turns(robot, scene):
+    """A start whose down face is not the goal's: the align steps (alignment_steps) tilt the cube over onto
+    the goal's down face one plan at a time, at the centre, before the plan to the goal."""
+    from rrc_opt.planning.alignment import alignment_steps, resting_orientation
+
+    rng = np.random.default_rng(4)
+    start = sample_initial_pose(CUBE, rng)
+    goal = sample_goal(4, CUBE, rng)
+    steps = alignment_steps(start.orientation, goal.pose.orientation, CUBE)
+    down = lambda q: np.round(Rotation.from_quat(q).inv().apply([0, 0, -1]))  # noqa: E731
+    target = resting_orientation(goal.pose.orientation, CUBE)
+    assert len(steps) >= 2 and not np.all(down(start.orientation) == down(target))
+    res = plan_and_execute(State(robot.default_q, np.zeros(9), start, CUBE), goal,
+                           options=EpisodeOptions(duration=20.0, **_DETERMINISTIC), sim=scene)
+    texts = [text for _, text in res.events]
+    to_go = [int(t.split("(")[1].split()[0]) for t in texts if t.startswith("aligning")]
+    assert to_go[0] == len(steps) and to_go == sorted(to_go, reverse=True) and len(to_go) >= 2
+    # The first plan to the goal itself starts from the cube resting on the goal's down face, at the centre.
+    first = res.plans[len(to_go)]
+    assert np.all(down(first.quaternions[0]) == down(target))
+    assert np.hypot(*first.positions[0][:2]) < 0.03 and abs(first.positions[0][2] - CUBE.min_height) < 2e-3
+    assert "trajectory done; holding" in texts
+
