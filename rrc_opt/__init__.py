@@ -5,6 +5,7 @@ upper, middle, lower joint each.
 """
 
 import logging
+from typing import Any
 
 from .errors import InvalidInputError, ModelError, RrcOptError
 from .geometry import Pose
@@ -22,11 +23,11 @@ _LAZY = {
     "PlanOptions": ("planning", "PlanOptions"),
     "Planner": ("planning", "Planner"),
     "plan_and_execute": ("control.episode", "plan_and_execute"),
-    "EpisodeOptions": ("control.episode", "EpisodeOptions"),
+    "EpisodeOptions": ("control.options", "EpisodeOptions"),
 }
 
 
-def __getattr__(name):
+def __getattr__(name: str) -> Any:
     if name in _LAZY:
         import importlib
 

@@ -2,6 +2,11 @@ import numpy as np
 import pytest
 
 from rrc_opt import TriFinger
+from rrc_opt.planning import PlanOptions, planner_for
+from rrc_opt.traj.optimize import OptOptions
+
+SLOW_OK = OptOptions(max_time=20.0)
+"""Optimisation limited by iterations rather than wall time, so that results do not depend on the load."""
 
 
 @pytest.fixture(scope="session")
@@ -12,3 +17,24 @@ def robot():
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)
+
+
+def _planner(name):
+    p = planner_for(name)  # the process-wide planner that plan_and_execute uses too
+    p.prepare(PlanOptions(optimize=SLOW_OK))
+    return p
+
+
+@pytest.fixture(scope="session")
+def cube_planner():
+    return _planner("cube")
+
+
+@pytest.fixture(scope="session")
+def cuboid_planner():
+    return _planner("cuboid")
+
+
+@pytest.fixture(scope="session", params=["cube", "cuboid"])
+def planner(request):
+    return request.getfixturevalue(f"{request.param}_planner")

@@ -1,22 +1,14 @@
 import numpy as np
 import pytest
+from conftest import SLOW_OK
 from test_planning import problem
 
 from rrc_opt import CUBE, InvalidInputError, Pose
 from rrc_opt import geometry as se3
 from rrc_opt.model.collision import CollisionModel
-from rrc_opt.planning import Planner, PlanOptions
+from rrc_opt.planning import PlanOptions
+from rrc_opt.planning.targets import goal_targets
 from rrc_opt.traj.optimize import OptOptions, TrajectoryOptimizer, resample
-
-# Iteration-limited rather than time-limited, so that results do not depend on the machine's load.
-SLOW_OK = OptOptions(max_time=20.0)
-
-
-@pytest.fixture(scope="module")
-def cube_planner(robot):
-    p = Planner(CUBE, robot)
-    p.prepare(PlanOptions(optimize=SLOW_OK))
-    return p
 
 
 def test_resample_keeps_ends_and_spacing(rng):
@@ -32,15 +24,15 @@ def test_resample_keeps_ends_and_spacing(rng):
 
 def test_optimised_path_holds_the_grasp_and_smooths(robot, cube_planner):
     state, goal = problem(CUBE, 4, 2, robot)
-    plan = cube_planner.plan(state, goal, PlanOptions(mode="rrt_only", timing=None))
+    plan = cube_planner.plan(state, goal, options=PlanOptions(mode="rrt_only", timing=None))
     assert plan.found
     g = plan.grasp
     opt = cube_planner.optimizer(SLOW_OK)
     n = opt.n_knots(plan.length)
     guess = resample(plan.positions, plan.quaternions, plan.joints, n)
-    target = cube_planner._goal_targets(goal, state.object_pose)[0]
+    target = goal_targets(goal, state.object_pose)[0]
     res = opt.solve(guess, g.points - g.normals * g.tip_radius, g.active, target, "orientation", 0.002, 0.03)
-    assert res.ok, res.status
+    assert res.found, res.status
     assert res.iterations > 0 and res.solve_time > 0
     # Start kept, contacts exact at every knot, unit quaternions, joint limits, end in the goal region.
     np.testing.assert_array_equal(res.joints[0], guess[2][0])
@@ -71,16 +63,16 @@ def test_object_keeps_its_floor_clearance_between_floor_poses(robot, cube_planne
     goal_q = (Rotation.from_quat(start_q) * Rotation.from_euler("x", np.pi / 2)).as_quat()  # about its own x axis
     state = State(robot.default_q, np.zeros(9), Pose([0.0, 0.0, h], start_q), CUBE)
     goal = Goal(Pose([0.0, 0.0, h], goal_q), 4, CUBE)
-    plan = cube_planner.plan(state, goal, PlanOptions(mode="rrt_only", timing=None))
+    plan = cube_planner.plan(state, goal, options=PlanOptions(mode="rrt_only", timing=None))
     assert plan.found and plan.cost <= 0.01
     g, target = plan.grasp, (goal.pose.position, goal.pose.orientation)
     lowest = {}
     for clearance in (SLOW_OK.floor_clearance, 0.0):
         opts = PlanOptions(optimize=OptOptions(max_time=20.0, floor_clearance=clearance))
-        guess = cube_planner._straight_guess(cube_planner.sampler(opts.grasp), g, state.object_pose, target, opts)
+        guess = cube_planner.straight_guess(g, state.object_pose, target, opts.optimize)
         res = cube_planner.optimizer(opts.optimize).solve(guess, g.points - g.normals * g.tip_radius, g.active,
                                                           target, "orientation", 0.002, 0.03)
-        assert res.ok, res.status
+        assert res.found, res.status
         n = len(res.positions)
         low = np.array([Pose(p, q).transform(CUBE.corners)[:, 2].min() for p, q in zip(res.positions, res.quaternions)])
         i = np.arange(n)
@@ -94,14 +86,14 @@ def test_object_keeps_its_floor_clearance_between_floor_poses(robot, cube_planne
 
 def test_ipopt_failure_is_a_status(robot, cube_planner):
     state, goal = problem(CUBE, 3, 1, robot)
-    plan = cube_planner.plan(state, goal, PlanOptions(mode="rrt_only", timing=None))
+    plan = cube_planner.plan(state, goal, options=PlanOptions(mode="rrt_only", timing=None))
     g = plan.grasp
     opt = cube_planner.optimizer(SLOW_OK)
     guess = resample(plan.positions, plan.quaternions, plan.joints, opt.n_knots(plan.length))
     # A goal 30 cm away under a 0.3 rad trust region cannot be reached: IPOPT reports it, no exception.
     far = (np.array([0.15, 0.1, 0.09]), plan.quaternions[-1])
     res = opt.solve(guess, g.points - g.normals * g.tip_radius, g.active, far, "position", 1e-4, 1.0)
-    assert not res.ok and isinstance(res.status, str) and res.status
+    assert not res.found and isinstance(res.status, str) and res.status
 
 
 def test_optimizer_bad_input(robot, cube_planner):

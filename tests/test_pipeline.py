@@ -6,21 +6,14 @@ import pytest
 from test_planning import problem
 from verify import collision_free
 
-from rrc_opt import CUBE, CUBOID, Pose, evaluate_state
-from rrc_opt.planning import Plan, Planner, PlanOptions, PlanStats
+from rrc_opt import Pose, evaluate_state
+from rrc_opt.planning import Plan, PlanOptions, PlanStats
 from rrc_opt.planning.timing_stage import spline_drift, time_plan
 from rrc_opt.traj.optimize import OptOptions
 from rrc_opt.traj.timing import TimingOptions, fixed_rate_duration
 
 # Iteration-limited optimisation, so that results do not depend on the machine's load.
 OPTIONS = dict(budget=10.0, optimize=OptOptions(max_time=20.0))
-
-
-@pytest.fixture(scope="module", params=[CUBE, CUBOID], ids=["cube", "cuboid"])
-def planner(request, robot):
-    p = Planner(request.param, robot)
-    p.prepare(PlanOptions(**OPTIONS))
-    return p
 
 
 def check_trajectory(robot, planner, plan, state, goal, timing: TimingOptions, against_fixed_rate: bool = True):

@@ -7,19 +7,14 @@ from rrc_opt import CUBE, CUBOID, Goal, InvalidInputError, Pose, State, evaluate
 from rrc_opt import geometry as se3
 from rrc_opt.grasp.grasp import MAX_PINCH_SPIN, Grasp, pinch_turn_check
 from rrc_opt.grasp.sampler import GraspOptions
-from rrc_opt.planning import Plan, Planner, PlanOptions, PlanStats
-from rrc_opt.planning.timing_stage import time_plan
-from rrc_opt.traj.timing import TimingOptions
+from rrc_opt.planning import Plan, PlanOptions, PlanStats
 from rrc_opt.planning.alignment import resting_orientation
+from rrc_opt.planning.timing_stage import time_plan
 from rrc_opt.task import goal_cost as goal_cost_function
 from rrc_opt.traj.optimize import OptOptions
 from rrc_opt.traj.rrt import PLANNERS, RRTOptions
+from rrc_opt.traj.timing import TimingOptions
 from rrc_opt.workspace import ARENA_RADIUS
-
-
-@pytest.fixture(scope="module", params=["cube", "cuboid"])
-def planner(request, robot):
-    return Planner(request.param, robot)
 
 
 def problem(obj, level, seed, robot):
@@ -189,11 +184,11 @@ def test_same_seed_same_plan(robot, planner):
     assert c.status in ("success", "goal_not_reached", "budget_exceeded")
 
 
-def test_unreachable_goal_fails_within_budget(robot):
+def test_unreachable_goal_fails_within_budget(robot, cube_planner):
     # Turning the cube half a turn about the vertical while lifting it: beyond the reach of one grasp (the
     # fingers' base joints span 1.33 rad, and the cube's cost has no symmetry), with a goal region far
     # too small to settle for less.
-    planner = Planner(CUBE, robot)
+    planner = cube_planner
     state = State(robot.default_q, np.zeros(9), Pose([0.0, 0.0, CUBE.min_height]), CUBE)
     goal = Goal(Pose([0.0, 0.0, 0.07], Rotation.from_euler("z", np.pi).as_quat()), 4, CUBE)
     opts = PlanOptions(budget=0.3, tolerance_min=1e-6, tolerance_max=1e-6)
@@ -290,8 +285,8 @@ def test_options_validation():
     assert t.tolerance(0) == pytest.approx(0.01) and t.tolerance(9) == pytest.approx(0.73)
 
 
-def test_plan_rejects_wrong_object(robot):
-    p = Planner(CUBE, robot)
+def test_plan_rejects_wrong_object(robot, cube_planner):
+    p = cube_planner
     state = State(robot.default_q, np.zeros(9), Pose([0, 0, 0.01]), CUBOID)
     with pytest.raises(InvalidInputError):
         p.plan(state, sample_goal(1, CUBOID, 0))

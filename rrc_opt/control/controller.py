@@ -32,6 +32,7 @@ import logging
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from .._checks import as_array, number
 from ..errors import InvalidInputError
@@ -41,6 +42,8 @@ from ..grasp.grasp import Grasp
 from ..model.trifinger import TORQUE_LIMIT, TriFinger
 
 __all__ = ["ControlOptions", "GraspController", "ObjectReference", "GRAVITY"]
+
+Array = NDArray[np.float64]
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
@@ -63,10 +66,10 @@ class ObjectReference:
     """
 
     pose: Pose
-    velocity: np.ndarray = field(default_factory=lambda: np.zeros(6))
-    acceleration: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    velocity: Array = field(default_factory=lambda: np.zeros(6))
+    acceleration: Array = field(default_factory=lambda: np.zeros(3))
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if not isinstance(self.pose, Pose):
             raise InvalidInputError(f"ObjectReference.pose must be a Pose, got {type(self.pose).__name__}")
         object.__setattr__(self, "velocity", as_array(self.velocity, (6,), "ObjectReference.velocity"))
@@ -101,7 +104,7 @@ class ControlOptions:
     kp_rot: float = 0.0
     kd_rot: float = 0.0
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for name in ("kp", "kd", "min_normal_force", "max_tip_force", "kp_pos", "kd_pos", "kp_rot", "kd_rot"):
             number(getattr(self, name), f"ControlOptions.{name}")
         if self.friction is not None:
@@ -132,8 +135,9 @@ class GraspController:
         self.feedback_scale = 0.0  # share of the feedback wrench in the last forces
         self.last_wrench = np.zeros(6)  # the wrench last asked for (world frame)
 
-    def wrench(self, object_pose: Pose, object_acceleration=None, object_velocity=None,
-               reference: ObjectReference | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def wrench(self, object_pose: Pose, object_acceleration: ArrayLike | None = None,
+               object_velocity: ArrayLike | None = None,
+               reference: ObjectReference | None = None) -> tuple[Array, Array]:
         """The wrench the fingertips should apply to the object, split into feed-forward and feedback.
 
         Args:
@@ -165,8 +169,8 @@ class GraspController:
             w_fb[3:] = o.kp_rot * e_rot + o.kd_rot * dv[3:]
         return w_ff, w_fb
 
-    def tip_forces(self, grasp: Grasp, object_pose: Pose, object_acceleration=None, object_velocity=None,
-                   reference: ObjectReference | None = None) -> np.ndarray:
+    def tip_forces(self, grasp: Grasp, object_pose: Pose, object_acceleration: ArrayLike | None = None,
+                   object_velocity: ArrayLike | None = None, reference: ObjectReference | None = None) -> Array:
         """(3, 3) forces [N] the fingertips apply to the object (world frame; zero rows for inactive
         fingers, all zero when no forces in the friction cones give even the feed-forward wrench).
 
@@ -177,14 +181,14 @@ class GraspController:
         w_ff, w_fb = self.wrench(object_pose, object_acceleration, object_velocity, reference)
         self.last_wrench = w_ff + w_fb
         cap = self.options.max_tip_force
-        capped = None  # the distribution with the least feedback, should none fit under the cap
+        capped: tuple[Array, float] | None = None  # the distribution with the least feedback over the cap
         for k in _FEEDBACK_SCALES if w_fb.any() else (0.0,):
             w = w_ff + k * w_fb
             res = self.distributor.solve(grasp.points, grasp.normals, np.concatenate([R.T @ w[:3], R.T @ w[3:]]),
                                          active=grasp.active)
             if not res.found:
                 continue
-            f = res.forces @ R.T
+            f: Array = res.forces @ R.T
             if float(np.max(np.linalg.norm(f, axis=1))) <= cap:
                 self.distributor_forces = f.copy()
                 self.last_forces = f
@@ -203,9 +207,10 @@ class GraspController:
         self.last_forces = f
         return f
 
-    def torques(self, q, dq, q_ref, dq_ref=None, ddq_ref=None, grasp: Grasp | None = None,
-                object_pose: Pose | None = None, object_acceleration=None, force_scale: float = 1.0,
-                object_velocity=None, reference: ObjectReference | None = None) -> np.ndarray:
+    def torques(self, q: ArrayLike, dq: ArrayLike, q_ref: ArrayLike, dq_ref: ArrayLike | None = None,
+                ddq_ref: ArrayLike | None = None, grasp: Grasp | None = None, object_pose: Pose | None = None,
+                object_acceleration: ArrayLike | None = None, force_scale: float = 1.0,
+                object_velocity: ArrayLike | None = None, reference: ObjectReference | None = None) -> Array:
         """Joint torques (9,) [N m], clipped to the motor limits.
 
         Args:
@@ -220,19 +225,19 @@ class GraspController:
             object_velocity: (6,) measured object velocity, linear [m/s] and angular [rad/s], world frame.
             reference: :class:`ObjectReference` for the object-pose feedback (None: none).
         """
-        q = as_array(q, (9,), "q")
-        dq = as_array(dq, (9,), "dq")
-        q_ref = as_array(q_ref, (9,), "q_ref")
-        dq_ref = np.zeros(9) if dq_ref is None else as_array(dq_ref, (9,), "dq_ref")
-        ddq_ref = np.zeros(9) if ddq_ref is None else as_array(ddq_ref, (9,), "ddq_ref")
+        qm = as_array(q, (9,), "q")
+        dqm = as_array(dq, (9,), "dq")
+        qr = as_array(q_ref, (9,), "q_ref")
+        dqr = np.zeros(9) if dq_ref is None else as_array(dq_ref, (9,), "dq_ref")
+        ddqr = np.zeros(9) if ddq_ref is None else as_array(ddq_ref, (9,), "ddq_ref")
         o = self.options
-        tau = self.robot.inverse_dynamics(q, dq_ref, ddq_ref) + o.kp * (q_ref - q) + o.kd * (dq_ref - dq)
+        tau = self.robot.inverse_dynamics(qm, dqr, ddqr) + o.kp * (qr - qm) + o.kd * (dqr - dqm)
         if grasp is not None and force_scale > 0.0:
             if object_pose is None:
                 raise InvalidInputError("object_pose is needed to hold a grasp")
             f = self.tip_forces(grasp, object_pose, object_acceleration, object_velocity, reference)
             f = f * float(force_scale)
-            J = self.robot.fingertip_jacobians(q)
+            J = self.robot.fingertip_jacobians(qm)
             for k in grasp.fingers:
                 tau += J[k].T @ f[k]
-        return np.clip(tau, -TORQUE_LIMIT, TORQUE_LIMIT)
+        return np.asarray(np.clip(tau, -TORQUE_LIMIT, TORQUE_LIMIT), dtype=float)

@@ -60,12 +60,13 @@ class _Executable:
     @property
     def end_q(self) -> Array:
         """(9,) joints at the end of the trajectory [rad]."""
-        return self.trajectory.q(self.trajectory.duration).copy()
+        return np.array(self.trajectory.q(self.trajectory.duration), dtype=float)
 
     @property
     def end_pose(self) -> tuple[Array, Array]:
         """Object position (3,) and quaternion (4,) at the end of the trajectory."""
-        return self.trajectory.object_pose(self.trajectory.duration)
+        p, q = self.trajectory.object_pose(self.trajectory.duration)
+        return np.asarray(p, dtype=float), np.asarray(q, dtype=float)
 
 
 class EpisodeRunner:

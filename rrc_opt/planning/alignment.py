@@ -8,23 +8,28 @@ then has the least turning left to do.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
 from .._checks import unit_quaternion
 from ..errors import InvalidInputError
-from ..geometry import quat_to_matrix
-from ..model.objects import get_object
+from ..geometry import matrix_to_quat, quat_to_matrix, yaw_quat
+from ..model.objects import ObjectSpec, get_object
 from ..task import resting_faces
 
 __all__ = ["resting_orientation", "alignment_steps", "ALIGN_MAX_YAW"]
 
+Array = NDArray[np.float64]
 
-def resting_orientation(goal_orientation, obj="cube", start_orientation=None) -> np.ndarray:
+
+def resting_orientation(goal_orientation: ArrayLike, obj: ObjectSpec | str = "cube",
+                        start_orientation: ArrayLike | None = None) -> Array:
     """The orientation (x, y, z, w) resting on the floor that is nearest to ``goal_orientation``.
 
-    The object rests on one of its largest faces (see :func:`sample_initial_pose`)
+    The object rests on one of its largest faces (see :func:`~rrc_opt.task.resting_faces`)
     turned about the vertical. With ``start_orientation`` given, the face that is
     down in it stays down and only the yaw is chosen (the align-yaw motion);
     without, the face is chosen too (align-yaw and align-pitch). Nearest as the
@@ -33,26 +38,26 @@ def resting_orientation(goal_orientation, obj="cube", start_orientation=None) ->
     (y) axis, by the angle between the long axes (the yaw that turns the long axis
     towards the goal's), ties (a vertical goal axis) broken by the rotation angle.
     """
-    obj = get_object(obj)
+    spec = get_object(obj)
     Rg = quat_to_matrix(unit_quaternion(goal_orientation, "goal_orientation"))
     if start_orientation is not None:
         Rs = quat_to_matrix(unit_quaternion(start_orientation, "start_orientation"))
         faces = [Rs]
     else:
-        faces = [r.as_matrix() for r in resting_faces(obj)[0]]
+        faces = [r.as_matrix() for r in resting_faces(spec)[0]]
     g = Rg[:, 1]
-    best, best_key = None, None
+    best, best_key = Rg, (-math.inf, -math.inf)
     for F in faces:
         M = F @ Rg.T
         yaw = np.arctan2(M[0, 1] - M[1, 0], M[0, 0] + M[1, 1])
         v = F[:, 1]
-        if obj.long_axis_cost and math.hypot(v[0], v[1]) > 1e-9 and math.hypot(g[0], g[1]) > 1e-9:
+        if spec.long_axis_cost and math.hypot(v[0], v[1]) > 1e-9 and math.hypot(g[0], g[1]) > 1e-9:
             yaw = np.arctan2(g[1], g[0]) - np.arctan2(v[1], v[0])
         R = Rotation.from_euler("z", yaw).as_matrix() @ F
-        key = (round(float(R[:, 1] @ g), 9) if obj.long_axis_cost else 0.0, float(np.trace(Rg.T @ R)))
-        if best_key is None or key > best_key:
+        key = (round(float(R[:, 1] @ g), 9) if spec.long_axis_cost else 0.0, float(np.trace(Rg.T @ R)))
+        if key > best_key:
             best, best_key = R, key
-    return Rotation.from_matrix(best).as_quat()
+    return matrix_to_quat(best)
 
 
 ALIGN_MAX_YAW = {"cube": math.radians(45.0), "cuboid": math.radians(90.0)}
@@ -61,7 +66,8 @@ grasp planner finds the cube's in-hand turns about the vertical reliably up to a
 cuboid's (whose cost ignores the spin about its long axis) up to about 135 degrees."""
 
 
-def alignment_steps(orientation, goal_orientation, obj="cube", max_yaw: float | None = None) -> list:
+def alignment_steps(orientation: ArrayLike, goal_orientation: ArrayLike, obj: ObjectSpec | str = "cube",
+                    max_yaw: float | None = None) -> list[Array]:
     """Resting orientations (x, y, z, w) that take the object from ``orientation`` to the resting
     orientation nearest ``goal_orientation``, one grasp at a time (the align-yaw and align-pitch motions).
 
@@ -76,32 +82,32 @@ def alignment_steps(orientation, goal_orientation, obj="cube", max_yaw: float | 
         The orientations after each step, the target last; fewest steps (ties: the smaller total turn
         about the vertical, then fewer tilts). Empty when the object rests in the target already.
     """
-    obj = get_object(obj)
+    spec = get_object(obj)
     if max_yaw is None:
-        max_yaw = ALIGN_MAX_YAW.get(obj.name, ALIGN_MAX_YAW["cube"])
+        max_yaw = ALIGN_MAX_YAW.get(spec.name, ALIGN_MAX_YAW["cube"])
     if isinstance(max_yaw, bool) or not (isinstance(max_yaw, (int, float)) and math.isfinite(max_yaw)
                                          and 0.0 < max_yaw <= math.pi):
         raise InvalidInputError(f"max_yaw must lie in (0, pi] rad, got {max_yaw!r}")
-    here = quat_to_matrix(resting_orientation(orientation, obj))
-    face = None if not obj.long_axis_cost else Rotation.from_matrix(here).as_quat()
-    target = quat_to_matrix(resting_orientation(goal_orientation, obj, face))
+    here = quat_to_matrix(resting_orientation(orientation, spec))
+    face = None if not spec.long_axis_cost else matrix_to_quat(here)
+    target = quat_to_matrix(resting_orientation(goal_orientation, spec, face))
 
-    def yaw_to_target(M):  # the turn about the vertical from M to the target, or None (another face down)
+    def yaw_to_target(M: Array) -> float | None:  # the turn about the vertical to the target; None: other face
         D = target @ M.T
         return math.atan2(D[1, 0], D[0, 0]) if D[2, 2] > math.cos(math.radians(1.0)) else None
 
-    def tilts(M):  # 90 degree turns about the object's horizontal axes
+    def tilts(M: Array) -> Iterator[Array]:  # 90 degree turns about the object's horizontal axes
         for i in range(3):
             a = M[:, i]
             if abs(a[2]) < 1e-6:
                 for sign in (1.0, -1.0):
-                    yield Rotation.from_rotvec(sign * math.pi / 2 * a / np.linalg.norm(a)).as_matrix() @ M
+                    yield np.asarray(Rotation.from_rotvec(sign * math.pi / 2 * a / np.linalg.norm(a)).as_matrix() @ M)
 
-    best = None
-    frontier = [(here, [])]
-    max_tilts = 0 if obj.long_axis_cost else 3  # two tilts reach any face; three vary the yaw
+    best: tuple[tuple[int, float, int], list[Array], Array, float, int] | None = None
+    frontier: list[tuple[Array, list[Array]]] = [(here, [])]
+    max_tilts = 0 if spec.long_axis_cost else 3  # two tilts reach any face; three vary the yaw
     for depth in range(max_tilts + 1):
-        nxt = []
+        nxt: list[tuple[Array, list[Array]]] = []
         for M, seq in frontier:
             yaw = yaw_to_target(M)
             if yaw is not None:
@@ -112,11 +118,13 @@ def alignment_steps(orientation, goal_orientation, obj="cube", max_yaw: float | 
             if depth < max_tilts:
                 nxt += [(T, seq + [T]) for T in tilts(M)]
         frontier = nxt
+    if best is None:  # the target's face is always reachable: by tilts (cube) or the same face (cuboid)
+        raise RuntimeError("alignment search found no sequence of steps")
     _, out, M, yaw, turns = best
     for k in range(1, turns + 1):
-        out.append(Rotation.from_euler("z", yaw * k / turns).as_matrix() @ M)
+        out.append(quat_to_matrix(yaw_quat(yaw * k / turns)) @ M)
     if out:
         out[-1] = target
-    return [Rotation.from_matrix(R).as_quat() for R in out]
+    return [matrix_to_quat(R) for R in out]
 
 

@@ -40,7 +40,7 @@ from ..model.collision import CollisionModel
 from ..model.objects import ObjectSpec, get_object
 from ..model.trifinger import TriFinger
 from ..task import Goal, State, goal_cost
-from ..traj.optimize import OptOptions, TrajectoryOptimizer, resample
+from ..traj.optimize import GoalKind, OptOptions, TrajectoryOptimizer, resample
 from ..traj.rrt import PoseChecker, RRTResult, plan_rrt, shortcut
 from ..workspace import ARENA_RADIUS, MAX_HEIGHT, in_workspace, repair_start, workspace_violation
 from .options import PlanOptions
@@ -156,7 +156,7 @@ class _Run:
         self.stats = PlanStats(planner=options.rrt.planner, mode=options.mode)
         self.sampler = planner.sampler(options.grasp)
         self.cost = goal_cost(goal)
-        self.kind = "position" if goal.level != 4 else (
+        self.kind: GoalKind = "position" if goal.level != 4 else (
             "long_axis" if goal.obj.long_axis_cost else "orientation")
         # A measured object may sink into the floor by a little (soft contacts), or reach beyond the arena
         # radius by a little (the simulated wall is a polygon whose vertices lie outside that radius): plan
@@ -233,6 +233,8 @@ class _Run:
     def try_grasp(self, grasp: Grasp, target: Target, tol: float) -> tuple[Plan | None, _Attempt | None]:
         """A plan with ``grasp`` (optimised from a straight line, or by RRT), or the RRT search that failed."""
         o, stats, start = self.o, self.stats, self.start
+        if grasp.q is None:  # not realised: nothing holds it at the start
+            return None, None
         realise = self.realiser(grasp)
         checker = PoseChecker(realise, o.rrt.max_joint_step, o.rrt.edge_resolution, pinch_turn_check(grasp))
         if o.mode == "opt_first" and self.left() >= o.optimize.max_time:
@@ -300,7 +302,7 @@ class _Run:
         # Goal region in position and angle such that the RRC cost stays within tol.
         eps_p = tol / _POSITION_COST_GAIN
         eps_a = tol * math.pi
-        res = opt.solve(guess, grasp.points - grasp.normals * grasp.tip_radius, grasp.active, target, self.kind,
+        res = opt.solve(guess, grasp.points - grasp.normals * grasp.tip_radius, list(grasp.active), target, self.kind,
                         eps_p, eps_a)
         stats.time_opt += res.solve_time
         stats.opt_runs += 1

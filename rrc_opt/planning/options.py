@@ -25,11 +25,11 @@ REGRASP: tuple[RegraspMode, ...] = get_args(RegraspMode)
 
 
 def _is_number(v: object) -> bool:
-    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool) and math.isfinite(v)
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool) and math.isfinite(float(v))
 
 
 def _is_integer(v: object, low: int) -> bool:
-    return isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= low
+    return isinstance(v, (int, np.integer)) and not isinstance(v, bool) and int(v) >= low
 
 
 @dataclass(frozen=True)

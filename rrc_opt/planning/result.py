@@ -49,7 +49,8 @@ class PlanStats:
         time_grasp, time_rrt, time_shortcut, time_opt, time_timing: wall time per stage [s];
         time_build: building optimisation problems on first use (not charged to the budget);
         time_total: the whole run.
-        timing_status: the timing stage's status ("" when it did not run); timing_drift: the largest
+        timing_status: the timing stage's status ("" when it did not run), timing_reason: what made it fail
+            ("" when it did not); timing_drift: the largest
             fingertip distance [m] from its contact on the timed trajectory between waypoints (nan when not
             timed); timing_densified: waypoints inserted to bring that drift down; raw_timing_status: the
             status of timing the raw path (``time_raw``).
@@ -75,6 +76,7 @@ class PlanStats:
     time_timing: float = 0.0
     time_total: float = 0.0
     timing_status: str = ""
+    timing_reason: str = ""
     timing_drift: float = math.nan
     timing_densified: int = 0
     raw_timing_status: str = ""

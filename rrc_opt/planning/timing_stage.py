@@ -60,7 +60,7 @@ def time_plan(robot: TriFinger, sampler: GraspSampler, plan: Plan, timing: Timin
         if plan.produced_by == "rrt":
             changes.update(raw_positions=P, raw_quaternions=Q, raw_joints=J)
         changes.update(positions=P, quaternions=Q, joints=J)
-    stats.timing_status = res.status
+    stats.timing_status, stats.timing_reason = res.status, res.reason
     trajectory = res.trajectory if res.found else None
     changes["trajectory"] = trajectory
     if plan.produced_by == "rrt":

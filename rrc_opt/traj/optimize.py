@@ -25,6 +25,10 @@ goal kind are parameters: a finger that does not hold the object keeps its start
 joints) and reused with new parameters. The result is re-verified with Coal by the caller
 (:func:`verify_path`); collision avoidance rests on the trust region and that
 check.
+
+The problem's construction and its solve stay in one module (over 400 lines): the
+order of the parameter vector and the kinds of the constraint rows, defined where the
+problem is built, are what :meth:`TrajectoryOptimizer.solve` fills and bounds.
 """
 
 from __future__ import annotations
@@ -32,25 +36,34 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Literal
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from .. import geometry
 from ..errors import InvalidInputError
 from ..geometry import quat_to_matrix
+from ..model.collision import CollisionModel
 from ..model.trifinger import TriFinger
 from ..workspace import ARENA_RADIUS, MAX_HEIGHT
 from .symbolic import fingertip_function, points_function, rotation_expr
 
-__all__ = ["OptOptions", "OptResult", "TrajectoryOptimizer", "GOAL_KINDS", "resample"]
+__all__ = ["OptOptions", "OptResult", "TrajectoryOptimizer", "GoalKind", "GOAL_KINDS", "resample"]
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
 
-GOAL_KINDS = ("position", "orientation", "long_axis")
+Array = NDArray[np.float64]
+
+GoalKind = Literal["position", "orientation", "long_axis"]
+"""End constraint of :meth:`TrajectoryOptimizer.solve`."""
+GOAL_KINDS: tuple[GoalKind, ...] = ("position", "orientation", "long_axis")
 """End constraints: position only (levels 1-3), full orientation (cube level 4), long axis (cuboid level 4)."""
+_IpoptOption = bool | int | float | str
 
 
 @dataclass(frozen=True)
@@ -58,7 +71,7 @@ class OptOptions:
     """Options of :class:`TrajectoryOptimizer` (validated when built).
 
     Attributes:
-        knot_spacing: target pose distance between knots (:mod:`~rrc_opt.traj.se3` units).
+        knot_spacing: target pose distance between knots (:func:`rrc_opt.geometry.distance` units).
         min_knots, max_knots: bounds on the number of knots.
         trust_region: largest joint deviation from the initial guess [rad].
         max_joint_step: largest joint change between consecutive knots [rad].
@@ -86,7 +99,7 @@ class OptOptions:
     floor_clearance: float = 0.005
     floor_ramp: int = 3
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for name in ("knot_spacing", "trust_region", "max_joint_step", "max_time"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
@@ -98,9 +111,8 @@ class OptOptions:
         if isinstance(self.floor_ramp, bool) or int(self.floor_ramp) != self.floor_ramp or self.floor_ramp < 1:
             raise InvalidInputError(f"floor_ramp must be an integer >= 1, got {self.floor_ramp!r}")
         if not (3 <= self.min_knots <= self.max_knots) or int(self.max_iter) != self.max_iter or self.max_iter < 1:
-            raise InvalidInputError(
-                f"need 3 <= min_knots <= max_knots and max_iter >= 1, got {self.min_knots}, {self.max_knots}, {self.max_iter}"
-            )
+            raise InvalidInputError(f"need 3 <= min_knots <= max_knots and max_iter >= 1, got {self.min_knots}, "
+                                    f"{self.max_knots}, {self.max_iter}")
 
 
 @dataclass
@@ -108,27 +120,29 @@ class OptResult:
     """Outcome of one optimisation.
 
     Attributes:
-        ok: IPOPT converged (the end meets the goal region); re-verify before use.
-        status: IPOPT's return status, or the reason it did not run.
-        iterations, solve_time [s], objective.
-        positions (N, 3), quaternions (N, 4), joints (N, 9): the knots, start first.
+        found: IPOPT converged (the end meets the goal region); re-verify before use.
+        status: IPOPT's own return status as CasADi reports it (``"Solve_Succeeded"``,
+            ``"Infeasible_Problem_Detected"``, ``"Maximum_Iterations_Exceeded"``, ...: a set defined by
+            IPOPT, hence a plain ``str``), or ``"error: <message>"`` when CasADi raised before a result.
+        iterations: IPOPT iterations. solve_time: wall time of the solve [s]. objective: the cost at the result.
+        positions (N, 3) [m], quaternions (N, 4) (x, y, z, w), joints (N, 9) [rad]: the knots, start first.
     """
 
-    ok: bool
+    found: bool
     status: str
     iterations: int
     solve_time: float
     objective: float
-    positions: np.ndarray
-    quaternions: np.ndarray
-    joints: np.ndarray
+    positions: Array
+    quaternions: Array
+    joints: Array
 
 
 class _Problem:
     """One NLP structure: N knots, a set of active fingers, a goal kind."""
 
-    def __init__(self, robot: TriFinger, corners: np.ndarray, n: int, opts: OptOptions,
-                 clearance_fn, n_points: int, radius: float):
+    def __init__(self, robot: TriFinger, corners: Array, n: int, opts: OptOptions,
+                 clearance_fn: ca.Function | None, n_points: int, radius: float) -> None:
         self.n = n
         A = ca.SX.sym("a", 3)  # 1 for the fingers that hold the object, 0 for those held at their start joints
         K = ca.SX.sym("k", 2)  # goal kind: (full orientation, long axis); both 0 for position only
@@ -144,7 +158,8 @@ class _Problem:
         C = ca.SX.sym("c", 3, 3)  # tip centres in the object frame, one column per finger
         pg = ca.SX.sym("pg", 3)
         ug = ca.SX.sym("ug", 4)  # goal orientation (quaternion) or, for long_axis, the goal axis in its first 3
-        g, lbg_parts = [], []
+        g: list[ca.SX] = []
+        lbg_parts: list[tuple[str, int]] = []
         Qa = ca.horzcat(q0, Q)
         Pa = ca.horzcat(p0, P)
         Ua = ca.horzcat(u0, U)
@@ -167,7 +182,7 @@ class _Problem:
             lbg_parts.append(("arena", 8))
             g.append(Qa[:, i + 1] - Qa[:, i])
             lbg_parts.append(("step", 9))
-            if n_points:
+            if n_points and clearance_fn is not None:
                 X = clearance_fn(qi)  # (3, n_points) world points on the lower links
                 L = R.T @ (X - ca.repmat(pi, 1, n_points))
                 Fi = F[:, i * n_points : (i + 1) * n_points]
@@ -183,7 +198,7 @@ class _Problem:
         g.append(rot_err)
         lbg_parts.append(("goal_r", 1))
         # Cost.
-        acc = 0
+        acc = ca.SX(0)
         for i in range(1, n - 1):
             acc += ca.sumsqr(Qa[:, i + 1] - 2 * Qa[:, i] + Qa[:, i - 1])
             acc += ca.sumsqr(Pa[:, i + 1] - 2 * Pa[:, i] + Pa[:, i - 1]) / geometry.POSITION_SCALE**2
@@ -194,7 +209,7 @@ class _Problem:
         x = ca.vertcat(ca.vec(Q), ca.vec(P), ca.vec(U))
         p = ca.vertcat(q0, p0, u0, ca.vec(C), pg, ug, ca.vec(F), A, K)
         nlp = {"x": x, "p": p, "f": J, "g": ca.vertcat(*g)}
-        ipopt = {
+        ipopt: dict[str, _IpoptOption] = {
             "ipopt.print_level": 0,
             "print_time": False,
             "ipopt.max_iter": int(opts.max_iter),
@@ -207,8 +222,11 @@ class _Problem:
         self.parts = lbg_parts
         self.m = m
 
-    def bounds_g(self, max_step: float, eps_p: float, rot_bound: float | None):
-        lb, ub = [], []
+    def bounds_g(self, max_step: float, eps_p: float, rot_bound: float | None) -> tuple[Array, Array]:
+        """Lower and upper bounds of the constraint rows: joint step bound [rad], goal radius [m] and the
+        bound on the rotation error term (None: no rotation goal)."""
+        lb: list[float] = []
+        ub: list[float] = []
         for kind, k in self.parts:
             if kind == "eq":
                 lb += [0.0] * k
@@ -236,18 +254,19 @@ class TrajectoryOptimizer:
 
     Args:
         robot: the :class:`~rrc_opt.TriFinger`.
-        obj_corners: (8, 3) corners of the object in its frame [m].
+        collision: the :class:`~rrc_opt.model.collision.CollisionModel` of the robot and the object
+            (the object's size and corners, the lower links' capsules).
         options: :class:`OptOptions`.
     """
 
-    def __init__(self, robot: TriFinger, collision, options: OptOptions | None = None):
+    def __init__(self, robot: TriFinger, collision: CollisionModel, options: OptOptions | None = None) -> None:
         self.robot = robot
         self.half_size = np.asarray(collision.obj.half_size, dtype=float)
         self.corners = np.asarray(collision.obj.corners, dtype=float)
         self.options = options or OptOptions()
         if not isinstance(self.options, OptOptions):
             raise InvalidInputError(f"options must be OptOptions, got {type(self.options).__name__}")
-        self._problems: dict = {}
+        self._problems: dict[int, _Problem] = {}
         # Clearance points along each finger's lower-link capsule, in its joint frame.
         cap = collision.capsules["lower"]
         k = self.options.clearance_points
@@ -295,9 +314,11 @@ class TrajectoryOptimizer:
             self.problem(n)
 
     def is_built(self, n: int) -> bool:
+        """Whether the problem with ``n`` knots is built."""
         return n in self._problems
 
-    def solve(self, guess, tip_centres: np.ndarray, active, goal, kind: str, eps_position: float, eps_angle: float) -> OptResult:
+    def solve(self, guess: tuple[ArrayLike, ArrayLike, ArrayLike], tip_centres: ArrayLike, active: Sequence[bool],
+              goal: tuple[ArrayLike, ArrayLike], kind: GoalKind, eps_position: float, eps_angle: float) -> OptResult:
         """Optimise a path.
 
         Args:
@@ -309,13 +330,20 @@ class TrajectoryOptimizer:
             kind: one of :data:`GOAL_KINDS`.
             eps_position: goal-region radius in position [m].
             eps_angle: goal-region angle [rad] (orientation, or long axis).
+
+        Returns:
+            An :class:`OptResult`; a failed solve is a status, not an exception.
+
+        Raises:
+            InvalidInputError: an unknown ``kind``, or a guess of fewer than 3 knots, wrong shapes or non-finite values.
         """
         if kind not in GOAL_KINDS:
             raise InvalidInputError(f"kind must be one of {GOAL_KINDS}, got {kind!r}")
         P, Q, J = (np.asarray(a, dtype=float) for a in guess)
         n = len(P)
         if n < 3 or Q.shape != (n, 4) or J.shape != (n, 9) or P.shape != (n, 3):
-            raise InvalidInputError(f"guess needs >= 3 knots with shapes (N, 3), (N, 4), (N, 9); got {P.shape}, {Q.shape}, {J.shape}")
+            raise InvalidInputError(f"guess needs >= 3 knots with shapes (N, 3), (N, 4), (N, 9); "
+                                    f"got {P.shape}, {Q.shape}, {J.shape}")
         if not (np.all(np.isfinite(P)) and np.all(np.isfinite(Q)) and np.all(np.isfinite(J))):
             raise InvalidInputError("guess must be finite")
         active = tuple(bool(a) for a in active)
@@ -340,19 +368,22 @@ class TrajectoryOptimizer:
         lbg, ubg = pr.bounds_g(o.max_joint_step, eps_position, rot_bound)
         lbg = lbg.copy()
         if o.floor_clearance > 0:  # the object's corners: the clearance ramped up from the start and down to the end
-            i = np.arange(1, n)
-            ramp = o.floor_clearance * np.minimum(1.0, np.minimum(i, n - 1 - i) / o.floor_ramp)
+            knot = np.arange(1, n)
+            ramp = o.floor_clearance * np.minimum(1.0, np.minimum(knot, n - 1 - knot) / o.floor_ramp)
             rows = np.concatenate([np.full(k, name == "floor") for name, k in pr.parts])
             lbg[rows] = np.repeat(ramp, 8)
-        if self.n_points:  # the floor rows of the clearance points may not be tighter than the guess
-            X = np.stack([np.asarray(self._clearance_fn(j)) for j in J[1:]])  # (m, 3, k)
+        clearance_fn = self._clearance_fn
+        if clearance_fn is not None:  # the floor rows of the clearance points may not be tighter than the guess
+            X = np.stack([np.asarray(clearance_fn(j)) for j in J[1:]])  # (m, 3, k)
             floor = np.minimum(X[:, 2, :] - self.radius, 0.0)
             rows = np.concatenate([np.full(k, name == "pfloor") for name, k in pr.parts])
             lbg[rows] = floor.ravel()
         lo = np.maximum(self.robot.lower, J[1:] - o.trust_region)
         hi = np.minimum(self.robot.upper, J[1:] + o.trust_region)
-        lbx = np.concatenate([lo.ravel(), np.tile([-ARENA_RADIUS, -ARENA_RADIUS, 0.0], n - 1), -np.ones(4 * (n - 1))])
-        ubx = np.concatenate([hi.ravel(), np.tile([ARENA_RADIUS, ARENA_RADIUS, MAX_HEIGHT], n - 1), np.ones(4 * (n - 1))])
+        lbx = np.concatenate([lo.ravel(), np.tile([-ARENA_RADIUS, -ARENA_RADIUS, 0.0], n - 1),
+                              -np.ones(4 * (n - 1))])
+        ubx = np.concatenate([hi.ravel(), np.tile([ARENA_RADIUS, ARENA_RADIUS, MAX_HEIGHT], n - 1),
+                              np.ones(4 * (n - 1))])
         x0 = np.concatenate([np.clip(J[1:], lo, hi).ravel(), P[1:].ravel(), Q[1:].ravel()])
         planes = self._planes(P, Q, J)
         flags = np.array(active, dtype=float)
@@ -375,17 +406,17 @@ class TrajectoryOptimizer:
         return OptResult(bool(st["success"]), str(st["return_status"]), int(st.get("iter_count", 0)), dt,
                          float(sol["f"]), Po, Qo, Jo)
 
-
-    def _planes(self, P, Q, J) -> np.ndarray:
+    def _planes(self, P: Array, Q: Array, J: Array) -> Array:
         """Separating planes (normal, offset) per knot (1..N-1) and clearance point, from the guess."""
         k = self.n_points
-        if not k:
+        clearance_fn = self._clearance_fn
+        if not k or clearance_fn is None:
             return np.zeros(4)
         h = self.half_size
         out = np.zeros((len(P) - 1, k, 4))
         for i in range(1, len(P)):
             R = quat_to_matrix(Q[i])
-            X = np.asarray(self._clearance_fn(J[i]))  # (3, k)
+            X = np.asarray(clearance_fn(J[i]))  # (3, k)
             L = (X.T - P[i]) @ R  # (k, 3) object frame
             # The plane supporting the box at its point nearest each clearance point separates them.
             c = np.clip(L, -h, h)
@@ -399,11 +430,21 @@ class TrajectoryOptimizer:
                 c[inside] = L[inside] - n[inside] * d[inside][:, None]
             out[i - 1, :, :3] = n
             out[i - 1, :, 3] = np.sum(n * c, axis=1) + np.minimum(self.radius, d)
-        return out.reshape(-1, 4).T.ravel(order="F")
+        planes: Array = out.reshape(-1, 4).T.ravel(order="F")
+        return planes
 
 
-def resample(P: np.ndarray, Q: np.ndarray, J: np.ndarray, n: int):
-    """``n`` knots spaced evenly in pose distance along a path (poses interpolated, joints linearly)."""
+def resample(P: Array, Q: Array, J: Array, n: int) -> tuple[Array, Array, Array]:
+    """``n`` knots spaced evenly in pose distance along a path (poses interpolated, joints linearly).
+
+    Args:
+        P: (m, 3) positions [m]; Q: (m, 4) quaternions (x, y, z, w); J: (m, 9) joints [rad]; m >= 2.
+        n: knots wanted.
+
+    Returns:
+        (n, 3), (n, 4), (n, 9): the knots, the ends of the path included (the first pose n times when the
+        path has zero length).
+    """
     seg = geometry.segment_lengths(P, Q)
     s = np.concatenate([[0.0], np.cumsum(seg)])
     if s[-1] <= 0:

@@ -4,7 +4,7 @@ Every node is an object pose with the joint configuration that holds the grasp
 there, found by IK seeded from its parent (joint continuity: consecutive
 configurations differ by at most ``max_joint_step`` per joint). Edges are
 checked at poses no farther apart than ``edge_resolution`` (pose distance, see
-:mod:`rrc_opt.traj.se3`). Three variants: ``"rrt"`` (goal-biased, one step per
+:func:`rrc_opt.geometry.distance`). Three variants: ``"rrt"`` (goal-biased, one step per
 iteration), ``"rrt_connect"`` (goal-biased, greedy: steps towards each sample
 until blocked) and ``"birrt"`` (bidirectional RRT-Connect: a second tree grows
 from the goal pose held by the grasp; each tree steers greedily towards a
@@ -19,18 +19,32 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
+from numpy.typing import NDArray
 
 from .. import geometry
 from ..errors import InvalidInputError
 
-__all__ = ["RRTOptions", "RRTResult", "PoseChecker", "plan_rrt", "shortcut", "PLANNERS"]
+__all__ = ["RRTOptions", "RRTResult", "PoseChecker", "plan_rrt", "shortcut", "PlannerName", "PLANNERS",
+           "Realise", "MotionCheck", "Path"]
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
 
-PLANNERS = ("rrt", "rrt_connect", "birrt")
+Array = NDArray[np.float64]
+
+PlannerName = Literal["rrt", "rrt_connect", "birrt"]
+"""Search variant of :class:`RRTOptions` (see the module docstring)."""
+PLANNERS: tuple[PlannerName, ...] = ("rrt", "rrt_connect", "birrt")
+"""Every search variant."""
+Realise = Callable[[Array, Array, Array], Array | None]
+"""``realise(position (3,) [m], quaternion (4,), seed joints (9,) [rad]) -> joints (9,) or None``."""
+MotionCheck = Callable[[Array, Array], bool]
+"""``motion_ok(quaternion (4,), quaternion (4,)) -> bool``."""
+Path = tuple[Array, Array, Array]
+"""A path of poses held by the grasp: positions (n, 3) [m], quaternions (n, 4), joints (n, 9) [rad]."""
 
 
 @dataclass(frozen=True)
@@ -44,12 +58,15 @@ class RRTOptions:
         goal_bias: probability of steering towards the goal.
         edge_resolution: largest pose distance between checked poses on an edge.
         max_joint_step: largest joint change between consecutive checked poses [rad].
-        max_nodes: tree size limit.
+        max_nodes: tree size limit (>= 1; for ``"birrt"`` both trees together).
         budget: time limit of one search [s].
-        n_shortcuts: random shortcut attempts after a path is found.
+        n_shortcuts: random shortcut attempts after a path is found (>= 0).
+
+    Raises:
+        InvalidInputError: a value outside its range (named in the message).
     """
 
-    planner: str = "rrt_connect"
+    planner: PlannerName = "rrt_connect"
     step_position: float = 0.009
     step_rotation: float = 0.03
     goal_bias: float = 0.66
@@ -59,19 +76,21 @@ class RRTOptions:
     budget: float = 0.15
     n_shortcuts: int = 20
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if self.planner not in PLANNERS:
             raise InvalidInputError(f"planner must be one of {PLANNERS}, got {self.planner!r}")
         for name in ("step_position", "step_rotation", "edge_resolution", "max_joint_step", "budget"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise InvalidInputError(f"{name} must be finite and > 0, got {v!r}")
-        if not 0.0 <= self.goal_bias <= 1.0:
-            raise InvalidInputError(f"goal_bias must lie in [0, 1], got {self.goal_bias!r}")
+        b = self.goal_bias
+        if isinstance(b, bool) or not isinstance(b, (int, float)) or not 0.0 <= b <= 1.0:
+            raise InvalidInputError(f"goal_bias must lie in [0, 1], got {b!r}")
         for name in ("max_nodes", "n_shortcuts"):
             v = getattr(self, name)
-            if int(v) != v or v < (1 if name == "max_nodes" else 0):
-                raise InvalidInputError(f"{name} must be a non-negative integer (max_nodes >= 1), got {v!r}")
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < (1 if name == "max_nodes" else 0):
+                raise InvalidInputError(f"{name} must be an integer >= {1 if name == 'max_nodes' else 0}, got {v!r}")
+            object.__setattr__(self, name, int(v))
 
 
 class PoseChecker:
@@ -84,17 +103,20 @@ class PoseChecker:
         motion_ok: optional ``motion_ok(quaternion (4,), quaternion (4,)) -> bool``, whether the grasp
             can turn the object from the first orientation to the second along their slerp (checked once
             per edge, between its end orientations).
+
+    Attributes:
+        checks: poses checked so far (calls of ``realise``).
     """
 
-    def __init__(self, realise: Callable, max_joint_step: float, edge_resolution: float,
-                 motion_ok: Callable | None = None):
+    def __init__(self, realise: Realise, max_joint_step: float, edge_resolution: float,
+                 motion_ok: MotionCheck | None = None) -> None:
         self._realise = realise
         self.max_joint_step = max_joint_step
         self.edge_resolution = edge_resolution
         self._motion_ok = motion_ok
         self.checks = 0
 
-    def pose(self, p, q, seed) -> np.ndarray | None:
+    def pose(self, p: Array, q: Array, seed: Array) -> Array | None:
         """Joint configuration holding the grasp at (p, q), continuous from ``seed``; None when infeasible."""
         self.checks += 1
         j = self._realise(p, q, seed)
@@ -102,7 +124,7 @@ class PoseChecker:
             return None
         return j
 
-    def edge(self, p0, q0, j0, p1, q1) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    def edge(self, p0: Array, q0: Array, j0: Array, p1: Array, q1: Array) -> Path | None:
         """Check the segment from (p0, q0) held by ``j0`` to (p1, q1).
 
         Returns the checked poses after the start (positions (m, 3), quaternions
@@ -132,23 +154,28 @@ class RRTResult:
         positions (n, 3), quaternions (n, 4), joints (n, 9): the path from the
             start to the goal node (or to the node nearest the goal when not found).
         cost: goal cost of the last node.
-        nodes: tree size. checks: poses checked. time: wall time [s].
+        nodes: tree size (for ``"birrt"``: both trees when they met, the start tree's otherwise).
+        checks: poses checked. time: wall time [s].
+        iterations: search iterations (samples drawn or goal steers).
+        stats: further figures by name (none are recorded by the search itself).
     """
 
     found: bool
-    positions: np.ndarray
-    quaternions: np.ndarray
-    joints: np.ndarray
+    positions: Array
+    quaternions: Array
+    joints: Array
     cost: float
     nodes: int
     checks: int
     time: float
     iterations: int = 0
-    stats: dict = field(default_factory=dict)
+    stats: dict[str, float] = field(default_factory=dict)
 
 
 class _Tree:
-    def __init__(self, capacity: int):
+    """A tree of poses held by the grasp, in preallocated arrays of ``capacity`` nodes."""
+
+    def __init__(self, capacity: int) -> None:
         self.P = np.empty((capacity, 3))
         self.Q = np.empty((capacity, 4))
         self.J = np.empty((capacity, 9))
@@ -157,36 +184,37 @@ class _Tree:
         self.n = 0
         self.best = 0
 
-    def add(self, p, q, j, parent, cost) -> int:
+    def add(self, p: Array, q: Array, j: Array, parent: int, cost: float) -> int:
         i = self.n
         self.P[i], self.Q[i], self.J[i], self.parent[i], self.cost[i] = p, q, j, parent, cost
         self.n += 1
         return i
 
-    def nearest(self, p, q) -> int:
+    def nearest(self, p: Array, q: Array) -> int:
         n = self.n
         return int(np.argmin(geometry.distances_to(self.P[:n], self.Q[:n], p, q)))
 
-    def path(self, i: int):
-        idx = []
+    def path(self, i: int) -> Path:
+        """The poses from the root to node ``i``."""
+        idx: list[int] = []
         while i >= 0:
             idx.append(i)
-            i = self.parent[i]
+            i = int(self.parent[i])
         idx = idx[::-1]
         return self.P[idx].copy(), self.Q[idx].copy(), self.J[idx].copy()
 
 
 def plan_rrt(
     checker: PoseChecker,
-    start: tuple[np.ndarray, np.ndarray, np.ndarray],
-    goal: tuple[np.ndarray, np.ndarray],
-    cost: Callable[[np.ndarray, np.ndarray], float],
+    start: tuple[Array, Array, Array],
+    goal: tuple[Array, Array],
+    cost: Callable[[Array, Array], float],
     tolerance: float,
-    sample: Callable[[np.random.Generator], tuple[np.ndarray, np.ndarray]],
+    sample: Callable[[np.random.Generator], tuple[Array, Array]],
     rng: np.random.Generator,
     options: RRTOptions,
     deadline: float | None = None,
-    goal_joints: np.ndarray | None = None,
+    goal_joints: Array | None = None,
 ) -> RRTResult:
     """Search a path of object poses from ``start`` into the goal region ``cost <= tolerance``.
 
@@ -202,6 +230,9 @@ def plan_rrt(
         deadline: ``time.perf_counter()`` value to stop at (default: now + options.budget).
         goal_joints: (9,) joints holding the grasp at ``goal`` [rad]; needed by ``"birrt"``, which
             otherwise runs as ``"rrt_connect"``.
+
+    Returns:
+        An :class:`RRTResult`; the search stops at ``max_nodes`` nodes or at the deadline.
     """
     t0 = time.perf_counter()
     deadline = t0 + options.budget if deadline is None else min(deadline, t0 + options.budget)
@@ -226,7 +257,9 @@ def plan_rrt(
     return _result(tree, tree.best, False, checker.checks - checks0, t0, it)
 
 
-def _steer(checker, tree, i, tp, tq, options, greedy, deadline, cost=None, tolerance=-1.0):
+def _steer(checker: PoseChecker, tree: _Tree, i: int, tp: Array, tq: Array, options: RRTOptions, greedy: bool,
+           deadline: float, cost: Callable[[Array, Array], float] | None = None,
+           tolerance: float = -1.0) -> tuple[int, bool]:
     """Extend ``tree`` from node ``i`` towards (tp, tq): one step, or steps until blocked when ``greedy``.
 
     With ``cost``, tracks the tree's best node and stops at a node within ``tolerance``.
@@ -253,7 +286,10 @@ def _steer(checker, tree, i, tp, tq, options, greedy, deadline, cost=None, toler
             return i, False
 
 
-def _birrt(checker, ta, goal, goal_joints, cost, tolerance, sample, rng, options, deadline, t0, checks0):
+def _birrt(checker: PoseChecker, ta: _Tree, goal: tuple[Array, Array], goal_joints: Array,
+           cost: Callable[[Array, Array], float], tolerance: float,
+           sample: Callable[[np.random.Generator], tuple[Array, Array]], rng: np.random.Generator,
+           options: RRTOptions, deadline: float, t0: float, checks0: int) -> RRTResult:
     """Bidirectional RRT-Connect: a start tree and a goal tree, grown in turn towards random samples and
     then greedily towards each other. A connection is accepted once the goal tree's branch, walked from the
     meeting pose to the goal, passes the edge checks forward from the start tree's configuration."""
@@ -283,7 +319,7 @@ def _birrt(checker, ta, goal, goal_joints, cost, tolerance, sample, rng, options
     return _result(start_tree, start_tree.best, False, checker.checks - checks0, t0, it)
 
 
-def _join(checker, sa, i, sb, j):
+def _join(checker: PoseChecker, sa: _Tree, i: int, sb: _Tree, j: int) -> Path | None:
     """Start-tree path to node ``i`` followed by the goal-tree branch from node ``j`` (same pose) to its
     root, re-checked forward; None when a forward check fails."""
     P, Q, J = sa.path(i)
@@ -307,11 +343,19 @@ def _result(tree: _Tree, i: int, found: bool, checks: int, t0: float, it: int) -
     return RRTResult(found, P, Q, J, float(tree.cost[i]), tree.n, checks, time.perf_counter() - t0, it)
 
 
-def shortcut(checker: PoseChecker, P: np.ndarray, Q: np.ndarray, J: np.ndarray, n: int, rng: np.random.Generator):
+def shortcut(checker: PoseChecker, P: Array, Q: Array, J: Array, n: int, rng: np.random.Generator) -> Path:
     """Random shortcutting: ``n`` attempts to replace a stretch of the path by a straight checked edge.
 
-    The path keeps checked poses no farther apart than the edge resolution, and
-    the end pose is kept. Returns the new (P, Q, J).
+    A stretch is replaced only when the edge is shorter (pose distance), passes the edge checks and
+    its last configuration joins the rest of the path within the joint-step bound. The path keeps
+    checked poses no farther apart than the edge resolution, and the end pose is kept.
+
+    Args:
+        checker: the feasibility checks of the search; P (m, 3), Q (m, 4), J (m, 9): the path.
+        n: attempts. rng: random generator.
+
+    Returns:
+        The new (P, Q, J).
     """
     for _ in range(n):
         m = len(P)

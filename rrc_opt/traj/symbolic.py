@@ -8,6 +8,7 @@ z, the only kind the TriFinger has). Built once per model and cached.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from functools import lru_cache
 
 import casadi as ca
@@ -21,7 +22,7 @@ __all__ = ["fingertip_function", "points_function", "rotation_expr"]
 _AXES = {"JointModelRX": 0, "JointModelRY": 1, "JointModelRZ": 2}
 
 
-def _rot(axis: int, c, s):
+def _rot(axis: int, c: ca.SX, s: ca.SX) -> ca.SX:
     """Rotation matrix (CasADi SX) about a coordinate axis with cosine ``c`` and sine ``s``."""
     if axis == 0:
         return ca.vertcat(ca.horzcat(1, 0, 0), ca.horzcat(0, c, -s), ca.horzcat(0, s, c))
@@ -30,7 +31,7 @@ def _rot(axis: int, c, s):
     return ca.vertcat(ca.horzcat(c, -s, 0), ca.horzcat(s, c, 0), ca.horzcat(0, 0, 1))
 
 
-def rotation_expr(quat):
+def rotation_expr(quat: ca.SX) -> ca.SX:
     """(3, 3) rotation matrix of the unit quaternion ``quat`` (4,) = (x, y, z, w), as a CasADi expression."""
     x, y, z, w = quat[0], quat[1], quat[2], quat[3]
     return ca.vertcat(
@@ -45,7 +46,7 @@ def fingertip_function(robot: TriFinger) -> ca.Function:
     return _build(id(robot.model), robot)
 
 
-def points_function(robot: TriFinger, points: tuple) -> ca.Function:
+def points_function(robot: TriFinger, points: Sequence[tuple[int, Sequence[float]]]) -> ca.Function:
     """CasADi function ``q (9,) -> (3, m)``: world positions [m] of ``points``.
 
     ``points`` is a tuple of (joint id, (x, y, z) in that joint's frame).
@@ -55,7 +56,7 @@ def points_function(robot: TriFinger, points: tuple) -> ca.Function:
     return ca.Function("points", [q], [ca.horzcat(*cols)], ["q"], ["points"])
 
 
-def _frames(robot: TriFinger):
+def _frames(robot: TriFinger) -> tuple[ca.SX, list[ca.SX], list[ca.SX]]:
     """Symbolic joint placements (rotation, translation) of every joint, in the world frame."""
     m = robot.model
     q = ca.SX.sym("q", m.nq)

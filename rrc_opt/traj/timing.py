@@ -1,4 +1,4 @@
-"""Time parametrisation of a joint-space path with TOPPRA.
+"""Time parametrisation of a joint-space waypoint path: options, result and the dispatch to a timing law.
 
 The path is given as waypoints: joint positions (n, 9) [rad] and the object
 poses at them, positions (n, 3) [m] and quaternions (n, 4) (x, y, z, w).
@@ -14,40 +14,17 @@ bound could hold. The object orientation is slerped between waypoints at the
 same ``s`` fraction. A spline leaving the joint limits by more than
 ``JOINT_LIMIT_TOLERANCE`` is reported as a status.
 
-Timing. TOPPRA (``seidel`` solver, rest to rest) on a grid of about
-``grid_points`` values of ``s`` (every knot, each knot interval split evenly)
-under, for every joint ``j``:
+Timing, under the limits of :class:`TimingOptions` (joint speed, joint
+acceleration, joint torque from the robot's inverse dynamics, object
+acceleration per axis), by one of the laws of :data:`PROFILES`:
 
-- ``|dq_j| <= velocity_limit``,
-- ``|ddq_j| <= acceleration_limit``,
-- ``|tau_j| <= 0.396 - torque_margin`` with ``tau`` from Pinocchio inverse
-  dynamics (gravity included, no friction); where gravity alone needs more
-  than that along the path (stretched fingers: up to 0.37 N m), the bound of
-  that joint is raised to its largest static torque on the path plus 5 mN m,
-  never above 0.396 N m (no timing can lower a static torque),
-- per axis of the object position ``p(s)``:
-  ``|p'(s) sdd + p''(s) sd^2| <= object_acceleration_limit``.
+- ``"time_optimal"``: TOPPRA, rest to rest, on a grid of ``s``
+  (:mod:`rrc_opt.traj.toppra_backend`); ``ddq`` jumps at the grid times;
+- ``"smooth"``: the minimum-jerk time scaling of the shortest duration that
+  keeps the same limits (:mod:`rrc_opt.traj.smooth`); ``ddq`` is continuous,
+  never faster than TOPPRA.
 
-The velocity bound holds at the grid points. The acceleration, torque and
-object constraints hold at both ends and at the middle of every grid interval
-with that interval's constant path acceleration, which is exactly how the
-output trajectory moves (piecewise-constant ``sdd``, so ``sd^2`` is linear in
-``s`` on an interval). TOPPRA's own interpolation scheme uses the two ends
-only; with it, sharp bends of the spline (``q''`` changing by half within an
-interval) overshot the limits by up to 2.5 % between grid points at 200
-points, the midpoint row brings that under 1 % (checked on 1 kHz samples by
-the tests) for about 40 % more solve time. The spline's knots are grid points
-because ``|q''|`` peaks there. ``ddq`` is piecewise continuous: it jumps at the
-grid times; ``q`` and ``dq`` are continuous.
-
-Smooth profile (``profile="smooth"``). The minimum-jerk time scaling
-``s(t) = 10 u^3 - 15 u^4 + 6 u^5``, ``u = t / T``, starts and ends with zero
-path velocity and acceleration, and ``ddq`` is continuous (the jerk is bounded,
-with steps where the spline's third derivative steps). Velocities scale with
-``1 / T`` and accelerations with ``1 / T^2``, and the torque is gravity plus a
-part scaling with ``1 / T^2``, so the smallest ``T`` that keeps every limit
-above is a maximum of closed-form bounds over 1001 samples of ``u``. It is
-never faster than TOPPRA under the same limits.
+The result is a :class:`~rrc_opt.traj.trajectory.Trajectory`.
 """
 
 from __future__ import annotations
@@ -56,20 +33,26 @@ import logging
 import math
 import time
 from dataclasses import dataclass
-from functools import lru_cache
+from typing import Literal, Protocol
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 from scipy.interpolate import CubicSpline
 
 from .._checks import as_array
 from ..errors import InvalidInputError
-from ..geometry import slerp
 from ..model.trifinger import TORQUE_LIMIT, VELOCITY_LIMIT
+from .smooth import smooth_duration
+from .toppra_backend import make_grid, solve_toppra
+from .trajectory import Trajectory
 
 __all__ = [
     "TimingOptions",
-    "Trajectory",
     "TimingResult",
+    "TimingStatus",
+    "Profile",
+    "RobotDynamics",
+    "Trajectory",
     "time_parametrize",
     "fixed_rate_duration",
     "PROFILES",
@@ -80,16 +63,41 @@ __all__ = [
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
 
+Array = NDArray[np.float64]
+
+Profile = Literal["time_optimal", "smooth"]
+"""Time-scaling law of :class:`TimingOptions`."""
+TimingStatus = Literal["ok", "spline_outside_joint_limits", "toppra_failed", "smooth_failed"]
+"""Status of a :class:`TimingResult`."""
+
 DUPLICATE_TOLERANCE = 1e-6
 """Consecutive waypoints closer than this in joint space [rad] are merged."""
 JOINT_LIMIT_TOLERANCE = 1e-3
 """Largest excursion [rad] of the joint spline beyond the joint limits accepted as ok."""
-PROFILES = ("time_optimal", "smooth")
+PROFILES: tuple[Profile, ...] = ("time_optimal", "smooth")
 """Time-scaling laws of :class:`TimingOptions`."""
-_SMOOTH_SAMPLES = 1001
-"""Samples of the smooth time scaling at which its limits are evaluated."""
+_STATIC_TORQUE_ALLOWANCE = 0.005
+"""Torque [N m] above the largest static torque of a path granted where gravity alone exceeds the bound."""
 _SPLINE_CHECK_SAMPLES = 16
 """Samples per waypoint interval when checking the spline against the joint limits."""
+
+
+class RobotDynamics(Protocol):
+    """What the timing needs of a robot (a :class:`~rrc_opt.model.trifinger.TriFinger` has it)."""
+
+    @property
+    def lower(self) -> Array:
+        """(9,) lower joint limits [rad]."""
+
+    @property
+    def upper(self) -> Array:
+        """(9,) upper joint limits [rad]."""
+
+    def gravity_torques(self, q: Array) -> Array:
+        """(9,) joint torques [N m] holding ``q`` (9,) [rad] against gravity."""
+
+    def inverse_dynamics(self, q: Array, dq: Array, ddq: Array) -> Array:
+        """(9,) joint torques [N m] for accelerations ``ddq`` [rad/s^2] at ``q`` [rad], ``dq`` [rad/s]."""
 
 
 @dataclass(frozen=True)
@@ -100,7 +108,7 @@ class TimingOptions:
         velocity_limit: joint speed bound [rad/s], at most the robot's 10 rad/s.
         acceleration_limit: joint acceleration bound [rad/s^2].
         torque_margin: torque kept free for the PD and force terms [N m]; the
-            constraint is ``|tau| <= 0.396 - torque_margin``.
+            constraint is ``|tau| <= 0.396 - torque_margin`` (see :meth:`torque_bound`).
         object_acceleration_limit: bound on each axis of the object's linear
             acceleration [m/s^2], so the grasp holds.
         grid_points: about how many TOPPRA grid points along the path (>= 2);
@@ -109,7 +117,10 @@ class TimingOptions:
         profile: ``"time_optimal"`` (TOPPRA) or ``"smooth"``: the minimum-jerk
             time scaling ``s = 10 u^3 - 15 u^4 + 6 u^5``, ``u = t / T``, with the
             smallest ``T`` that keeps the same limits (closed form, see
-            :func:`time_parametrize`); slower, with continuous accelerations.
+            :mod:`rrc_opt.traj.smooth`); slower, with continuous accelerations.
+
+    Raises:
+        InvalidInputError: a value outside its range (named in the message).
     """
 
     velocity_limit: float = 3.0
@@ -118,20 +129,23 @@ class TimingOptions:
     object_acceleration_limit: float = 2.0
     grid_points: int = 200
     use_torque: bool = True
-    profile: str = "time_optimal"
+    profile: Profile = "time_optimal"
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for name in ("velocity_limit", "acceleration_limit", "torque_margin", "object_acceleration_limit"):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not math.isfinite(v) or v <= 0:
+            if (isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating))
+                    or not math.isfinite(v) or v <= 0):
                 raise InvalidInputError(f"TimingOptions.{name} must be finite and > 0, got {v!r}")
             object.__setattr__(self, name, float(v))
         vmax = float(VELOCITY_LIMIT.min())
         if self.velocity_limit > vmax:
-            raise InvalidInputError(f"TimingOptions.velocity_limit must be <= {vmax} rad/s (the robot's limit), got {self.velocity_limit!r}")
+            raise InvalidInputError(f"TimingOptions.velocity_limit must be <= {vmax} rad/s (the robot's limit), "
+                                    f"got {self.velocity_limit!r}")
         tmax = float(TORQUE_LIMIT.min())
         if self.torque_margin >= tmax:
-            raise InvalidInputError(f"TimingOptions.torque_margin must be in (0, {tmax}) N m, got {self.torque_margin!r}")
+            raise InvalidInputError(f"TimingOptions.torque_margin must be in (0, {tmax}) N m, "
+                                    f"got {self.torque_margin!r}")
         g = self.grid_points
         if isinstance(g, bool) or not isinstance(g, (int, np.integer)) or g < 2:
             raise InvalidInputError(f"TimingOptions.grid_points must be an integer >= 2, got {g!r}")
@@ -142,148 +156,17 @@ class TimingOptions:
         if self.profile not in PROFILES:
             raise InvalidInputError(f"TimingOptions.profile must be one of {PROFILES}, got {self.profile!r}")
 
+    def torque_bound(self, gravity: ArrayLike) -> Array:
+        """Per-joint torque bound (9,) [N m] on a path with gravity torques ``gravity`` (m, 9) [N m].
 
-class Trajectory:
-    """A path in joint space timed by TOPPRA (or by the smooth profile).
-
-    The path parameter moves with constant acceleration on each grid interval
-    (TOPPRA's model): ``s(t)`` is C1 and piecewise quadratic, so ``q`` and
-    ``dq`` are continuous and ``ddq`` jumps at the grid times. With the smooth
-    profile ``s(t)`` is the minimum-jerk polynomial and ``ddq`` is continuous.
-    Times outside ``[0, duration]`` are clamped.
-
-    Attributes:
-        duration: total time [s].
-        waypoint_times: (n,) time [s] at which each input waypoint is passed
-            (merged duplicates share a time).
-        waypoint_parameters: (n,) path parameter ``s`` in [0, 1] of each input waypoint.
-        grid: (N + 1,) TOPPRA grid of ``s``; grid_times: (N + 1,) its times [s];
-        grid_velocities: (N + 1,) path velocities ``sd`` [1/s] at the grid.
-    """
-
-    def __init__(self, joint_spline: CubicSpline, position_spline: CubicSpline, knots: np.ndarray,
-                 quaternions: np.ndarray, grid: np.ndarray, sd: np.ndarray, waypoint_parameters: np.ndarray,
-                 smooth_duration: float | None = None):
-        """Build from the path splines and TOPPRA's output, or with the smooth time scaling.
-
-        Args:
-            joint_spline: q(s), (9,) per ``s`` [rad]; position_spline: p(s), (3,) [m].
-            knots: (k,) distinct waypoint parameters, increasing from 0 to 1.
-            quaternions: (k, 4) unit quaternions (x, y, z, w) at the knots.
-            grid: (N + 1,) increasing ``s`` grid; sd: (N + 1,) path velocities [1/s] (>= 0).
-            waypoint_parameters: (n,) ``s`` of every input waypoint.
-            smooth_duration: when given, ``s(t)`` is the minimum-jerk scaling of this duration [s]
-                (``grid`` and ``sd`` are then ignored and replaced by samples of it).
+        ``0.396 - torque_margin``; where gravity alone needs more than that on the
+        path, that joint's bound is its largest static torque plus 5 mN m (no
+        timing can lower a static torque), never above the robot's 0.396 N m.
         """
-        self._smooth = None if smooth_duration is None else float(smooth_duration)
-        if self._smooth is not None:
-            t = np.linspace(0.0, self._smooth, 201)
-            grid, sd, _ = _min_jerk(t / self._smooth, self._smooth)
-        self._q = joint_spline
-        self._dq = joint_spline.derivative(1)
-        self._ddq = joint_spline.derivative(2)
-        self._p = position_spline
-        self._knots = knots
-        self._quat = quaternions
-        self.grid = grid
-        self.grid_velocities = sd
-        ds = np.diff(grid)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            self._u = (sd[1:] ** 2 - sd[:-1] ** 2) / (2.0 * ds)  # constant sdd per interval [1/s^2]
-        if self._smooth is None:
-            self.grid_times = np.concatenate(([0.0], np.cumsum(2.0 * ds / (sd[:-1] + sd[1:]))))
-        else:
-            self.grid_times = t
-        self.duration = float(self.grid_times[-1])
-        self.waypoint_parameters = waypoint_parameters
-        self.waypoint_times = self.time_at(waypoint_parameters)
-
-    # ---------------------------------------------------------------- path parameter
-    def path_state(self, t):
-        """Path parameter ``s``, ``sd`` [1/s], ``sdd`` [1/s^2] at times ``t`` (scalar or (m,)) [s]."""
-        t = np.clip(np.asarray(t, dtype=float), 0.0, self.duration)
-        if self._smooth is not None:
-            return _min_jerk(t / self._smooth, self._smooth)
-        i = np.clip(np.searchsorted(self.grid_times, t, side="right") - 1, 0, len(self._u) - 1)
-        tau = t - self.grid_times[i]
-        sd0, u = self.grid_velocities[i], self._u[i]
-        s = np.clip(self.grid[i] + sd0 * tau + 0.5 * u * tau * tau, self.grid[i], self.grid[i + 1])
-        return s, np.maximum(sd0 + u * tau, 0.0), u
-
-    def time_at(self, s):
-        """Times [s] at which the path parameter reaches ``s`` (scalar or (m,), clamped to [0, 1])."""
-        s = np.clip(np.asarray(s, dtype=float), self.grid[0], self.grid[-1])
-        if self._smooth is not None:  # invert the monotone polynomial: table, then Newton steps
-            u = np.interp(s, self.grid, self.grid_times / self._smooth)
-            for _ in range(4):
-                v, dv, _ = _min_jerk(u, 1.0)
-                u = np.clip(u - np.where(dv > 1e-9, (v - s) / np.maximum(dv, 1e-9), 0.0), 0.0, 1.0)
-            return u * self._smooth
-        i = np.clip(np.searchsorted(self.grid, s, side="right") - 1, 0, len(self._u) - 1)
-        d = s - self.grid[i]
-        f = d / (self.grid[i + 1] - self.grid[i])
-        sd0, sd_next = self.grid_velocities[i], self.grid_velocities[i + 1]
-        sd1 = np.sqrt((1.0 - f) * sd0 * sd0 + f * sd_next * sd_next)  # sd^2 is linear in s; exact at the ends
-        denom = sd0 + sd1
-        return self.grid_times[i] + np.where(d > 0.0, 2.0 * d / np.where(denom > 0.0, denom, 1.0), 0.0)
-
-    # ---------------------------------------------------------------- joints
-    def q(self, t) -> np.ndarray:
-        """Joint positions [rad], (9,) for a scalar ``t`` or (m, 9) for (m,) times [s]."""
-        return self._q(self.path_state(t)[0])
-
-    def dq(self, t) -> np.ndarray:
-        """Joint velocities [rad/s] ``q'(s) sd``, (9,) or (m, 9)."""
-        s, sd, _ = self.path_state(t)
-        return self._dq(s) * sd[..., None]
-
-    def ddq(self, t) -> np.ndarray:
-        """Joint accelerations [rad/s^2] ``q''(s) sd^2 + q'(s) sdd``, (9,) or (m, 9)."""
-        s, sd, u = self.path_state(t)
-        return self._ddq(s) * (sd * sd)[..., None] + self._dq(s) * u[..., None]
-
-    # ---------------------------------------------------------------- object
-    def object_pose(self, t):
-        """Object pose at ``t``: positions [m] (3,) or (m, 3), quaternions (x, y, z, w) (4,) or (m, 4).
-
-        The position is the cubic spline p(s) through the waypoint positions
-        (the curve whose acceleration is bounded); the orientation is the slerp
-        between the neighbouring waypoints at the same fraction of ``s``.
-        """
-        s = self.path_state(t)[0]
-        k = np.clip(np.searchsorted(self._knots, s, side="right") - 1, 0, len(self._knots) - 2)
-        f = (s - self._knots[k]) / (self._knots[k + 1] - self._knots[k])
-        return self._p(s), slerp(self._quat[k], self._quat[k + 1], f)
-
-    def sample(self, rate: float = 1000.0) -> dict:
-        """Samples at ``rate`` [Hz] from 0, plus the end point.
-
-        Returns a dict of ``t`` (m,) [s], ``q``, ``dq``, ``ddq`` (m, 9),
-        ``positions`` (m, 3), ``quaternions`` (m, 4). The last interval is
-        shorter than ``1 / rate`` unless the duration is a multiple of it.
-        """
-        if isinstance(rate, bool) or not isinstance(rate, (int, float, np.integer, np.floating)) or not math.isfinite(rate) or rate <= 0:
-            raise InvalidInputError(f"rate must be finite and > 0 [Hz], got {rate!r}")
-        dt = 1.0 / float(rate)
-        t = np.arange(int(math.floor(self.duration / dt + 1e-9)) + 1) * dt
-        if self.duration - t[-1] > 1e-9 * max(1.0, self.duration):
-            t = np.append(t, self.duration)
-        else:
-            t[-1] = self.duration
-        s, sd, u = self.path_state(t)
-        dqs = self._dq(s)
-        positions, quaternions = self.object_pose(t)
-        return {
-            "t": t,
-            "q": self._q(s),
-            "dq": dqs * sd[:, None],
-            "ddq": self._ddq(s) * (sd * sd)[:, None] + dqs * u[:, None],
-            "positions": positions,
-            "quaternions": quaternions,
-        }
-
-    def __repr__(self):
-        return f"Trajectory(duration={self.duration:.4g} s, grid={len(self.grid)}, waypoints={len(self.waypoint_times)})"
+        limit = float(TORQUE_LIMIT.min())
+        static = np.abs(gravity).max(axis=0)
+        bound: Array = np.minimum(np.maximum(limit - self.torque_margin, static + _STATIC_TORQUE_ALLOWANCE), limit)
+        return bound
 
 
 @dataclass(frozen=True)
@@ -291,27 +174,31 @@ class TimingResult:
     """Outcome of :func:`time_parametrize`.
 
     Attributes:
-        trajectory: the timed path, or None when TOPPRA failed. It is also
-            given when ``ok`` is False because the spline leaves the joint
+        trajectory: the timed path, or None when no timing was found. It is also
+            given when ``found`` is False because the spline leaves the joint
             limits (for inspection; do not execute it).
-        ok: True when the trajectory is valid.
-        status: ``"ok"``, ``"spline_outside_joint_limits"`` (by more than
-            :data:`JOINT_LIMIT_TOLERANCE`) or ``"toppra_failed: <reason>"``.
+        found: True when the trajectory is valid.
+        status: ``"ok"``; ``"spline_outside_joint_limits"`` (by more than
+            :data:`JOINT_LIMIT_TOLERANCE`); ``"toppra_failed"`` (TOPPRA's return code
+            or error in ``reason``); ``"smooth_failed"`` (gravity alone above a torque bound).
         solve_time: wall time of the call [s].
         fixed_rate_duration: duration [s] of tracking the same waypoints at a
             fixed rate within the same velocity and acceleration limits
             (:func:`fixed_rate_duration`), the baseline TOPPRA is compared with.
+        reason: what went wrong, in words ("" when ``found``).
     """
 
     trajectory: Trajectory | None
-    ok: bool
-    status: str
+    found: bool
+    status: TimingStatus
     solve_time: float
     fixed_rate_duration: float
+    reason: str = ""
 
 
-def time_parametrize(joints, positions, quaternions, robot, options: TimingOptions | None = None) -> TimingResult:
-    """Time-optimal rest-to-rest timing of a waypoint path (see the module docstring).
+def time_parametrize(joints: ArrayLike, positions: ArrayLike, quaternions: ArrayLike, robot: RobotDynamics,
+                     options: TimingOptions | None = None) -> TimingResult:
+    """Time-optimal (or smooth) rest-to-rest timing of a waypoint path (see the module docstring).
 
     Args:
         joints: (n, 9) joint positions [rad] at the waypoints, n >= 2.
@@ -345,7 +232,8 @@ def time_parametrize(joints, positions, quaternions, robot, options: TimingOptio
     step = np.linalg.norm(np.diff(Q, axis=0), axis=1)
     keep = np.concatenate(([True], step > DUPLICATE_TOLERANCE))
     if keep.sum() < 2:
-        raise InvalidInputError(f"the path needs at least two distinct waypoints (joint distance > {DUPLICATE_TOLERANCE} rad), got n={n}")
+        raise InvalidInputError(
+            f"the path needs at least two distinct waypoints (joint distance > {DUPLICATE_TOLERANCE} rad), got n={n}")
     Qk, Pk, Rk = Q[keep], P[keep], R[keep]
     length = np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(Qk, axis=0), axis=1))))
     knots = length / length[-1]
@@ -356,30 +244,31 @@ def time_parametrize(joints, positions, quaternions, robot, options: TimingOptio
     q_spline = CubicSpline(knots, Qk, bc_type="natural")
     p_spline = CubicSpline(knots, Pk, bc_type="natural")
 
-    def done(traj, ok, status):
+    def done(traj: Trajectory | None, status: TimingStatus, reason: str = "") -> TimingResult:
         dt = time.perf_counter() - t0
         logger.debug("time_parametrize: n=%d, status=%s, %.2f ms", n, status, 1e3 * dt)
-        return TimingResult(traj, ok, status, dt, fixed_rate)
+        return TimingResult(traj, status == "ok", status, dt, fixed_rate, reason)
 
     excess = _limit_excess(q_spline, knots, robot.lower, robot.upper)
-    grid = _make_grid(knots, opts.grid_points)
     if opts.profile == "smooth":
-        T = _smooth_duration(q_spline, p_spline, robot, opts)
+        T = smooth_duration(q_spline, p_spline, robot, opts)
         if not math.isfinite(T):
-            return done(None, False, "smooth_failed: static torque above the limit")
-        traj = Trajectory(q_spline, p_spline, knots, Rk, grid, grid, s_all, smooth_duration=T)
+            return done(None, "smooth_failed", "static torque above the limit")
+        traj = Trajectory(q_spline, p_spline, knots, Rk, s_all, smooth_duration=T)
     else:
-        sd, reason = _solve_toppra(q_spline, knots, Qk, p_spline, grid, robot, opts)
+        grid = make_grid(knots, opts.grid_points)
+        sd, reason = solve_toppra(q_spline, knots, Qk, p_spline, grid, robot, opts)
         if sd is None:
-            return done(None, False, f"toppra_failed: {reason}")
-        traj = Trajectory(q_spline, p_spline, knots, Rk, grid, sd, s_all)
+            return done(None, "toppra_failed", reason)
+        traj = Trajectory(q_spline, p_spline, knots, Rk, s_all, grid=grid, sd=sd)
     if excess > JOINT_LIMIT_TOLERANCE:
         logger.info("the joint spline leaves the joint limits by %.3g rad", excess)
-        return done(traj, False, "spline_outside_joint_limits")
-    return done(traj, True, "ok")
+        return done(traj, "spline_outside_joint_limits", f"the joint spline leaves the limits by {excess:.3g} rad")
+    return done(traj, "ok")
 
 
-def fixed_rate_duration(joints, positions, robot=None, options: TimingOptions | None = None) -> float:
+def fixed_rate_duration(joints: ArrayLike, positions: ArrayLike, robot: RobotDynamics | None = None,
+                        options: TimingOptions | None = None) -> float:
     """Duration [s] of tracking waypoints at a fixed rate within the limits of ``options``.
 
     Every segment between consecutive waypoints takes the same time ``dt`` at
@@ -399,13 +288,20 @@ def fixed_rate_duration(joints, positions, robot=None, options: TimingOptions | 
     Returns:
         The duration [s]; ``inf`` when no segment time keeps the torques within
         bounds (gravity alone above the torque limit).
+
+    Raises:
+        InvalidInputError: wrong shapes, non-finite values or fewer than two waypoints.
     """
     opts = TimingOptions() if options is None else options
     Q = as_array(joints, (-1, 9), "joints")
     if len(Q) < 2:
         raise InvalidInputError(f"joints needs at least two waypoints, got {len(Q)}")
     P = as_array(positions, (len(Q), 3), "positions")
-    pad = lambda X: np.vstack([np.zeros(X.shape[1]), np.diff(X, axis=0), np.zeros(X.shape[1])])  # noqa: E731
+
+    def pad(X: Array) -> Array:
+        """Steps of ``X`` with a zero step before and after (from and to rest)."""
+        return np.vstack([np.zeros(X.shape[1]), np.diff(X, axis=0), np.zeros(X.shape[1])])
+
     steps, dsteps = np.diff(Q, axis=0), np.diff(pad(Q), axis=0)
     dp = np.diff(pad(P), axis=0)
     dt = max(
@@ -415,9 +311,7 @@ def fixed_rate_duration(joints, positions, robot=None, options: TimingOptions | 
         1e-6,
     )
     if robot is not None and opts.use_torque:
-        limit = float(TORQUE_LIMIT.min())
-        static = np.abs(np.array([robot.gravity_torques(q) for q in Q])).max(axis=0)
-        tau_max = np.minimum(np.maximum(limit - opts.torque_margin, static + 0.005), limit)
+        tau_max = opts.torque_bound(np.array([robot.gravity_torques(q) for q in Q]))
         vel = np.vstack([steps, np.zeros(9)])  # velocity leaving each waypoint, times dt
 
         def torque_ok(h: float) -> bool:
@@ -439,192 +333,9 @@ def fixed_rate_duration(joints, positions, robot=None, options: TimingOptions | 
     return (len(Q) - 1) * dt
 
 
-# ---------------------------------------------------------------------- helpers
-def _min_jerk(u, T: float):
-    """Minimum-jerk scaling ``s(u) = 10 u^3 - 15 u^4 + 6 u^5`` at ``u = t / T``: s, sd [1/s], sdd [1/s^2]."""
-    u = np.asarray(u, dtype=float)
-    u2 = u * u
-    s = u2 * u * (10.0 - 15.0 * u + 6.0 * u2)
-    sd = 30.0 * u2 * (1.0 - u) ** 2 / T
-    sdd = 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u) / (T * T)
-    return s, sd, sdd
-
-
-def _torque_bound(G: np.ndarray, opts: TimingOptions) -> np.ndarray:
-    """Per-joint torque bound [N m]: 0.396 - margin, raised to the largest static torque in the gravity
-    torques ``G`` (m, 9) along the path + 5 mN m, never above 0.396."""
-    limit = float(TORQUE_LIMIT.min())
-    return np.minimum(np.maximum(limit - opts.torque_margin, np.abs(G).max(axis=0) + 0.005), limit)
-
-
-def _smooth_duration(q_spline, p_spline, robot, opts: TimingOptions) -> float:
-    """Smallest duration [s] of the minimum-jerk scaling that keeps the limits of ``opts``.
-
-    With ``u = t / T`` the velocities scale as 1/T and the accelerations as 1/T^2;
-    the inverse-dynamics torque is ``g(q) + d(q, u) / T^2`` with ``d`` the
-    torque of the T = 1 motion less gravity. Each limit gives a lower bound on
-    ``T`` at every sample; the largest is the duration (inf when gravity alone
-    breaks a torque bound).
-    """
-    u = np.linspace(0.0, 1.0, _SMOOTH_SAMPLES)
-    s, sd, sdd = _min_jerk(u, 1.0)
-    d1, d2 = q_spline.derivative(1)(s), q_spline.derivative(2)(s)
-    v = d1 * sd[:, None]
-    a = d2 * (sd * sd)[:, None] + d1 * sdd[:, None]
-    pa = p_spline.derivative(2)(s) * (sd * sd)[:, None] + p_spline.derivative(1)(s) * sdd[:, None]
-    bounds = [float(np.abs(v).max()) / opts.velocity_limit,
-              math.sqrt(float(np.abs(a).max()) / opts.acceleration_limit),
-              math.sqrt(float(np.abs(pa).max()) / opts.object_acceleration_limit)]
-    if opts.use_torque:
-        Q = q_spline(s)
-        g = np.array([robot.gravity_torques(q) for q in Q])
-        tau = _torque_bound(g, opts)
-        dyn = np.array([robot.inverse_dynamics(q, vi, ai) for q, vi, ai in zip(Q, v, a)]) - g
-        up, lo = tau - g, tau + g  # need dyn / T^2 <= up and -dyn / T^2 <= lo
-        if np.any(up < 0.0) or np.any(lo < 0.0):
-            return math.inf
-        with np.errstate(divide="ignore", invalid="ignore"):
-            need = np.where(dyn > 0.0, dyn / up, np.where(dyn < 0.0, -dyn / lo, 0.0))
-        bounds.append(math.sqrt(float(np.nanmax(need))))
-    return max(bounds + [1e-6])
-
-
-def _make_grid(knots: np.ndarray, grid_points: int) -> np.ndarray:
-    """TOPPRA grid of about ``grid_points`` values of ``s``: every knot, each knot interval split evenly.
-
-    Interval ``i`` of length ``d_i`` gets ``max(1, round(d_i (grid_points - 1)))``
-    pieces. The knots are where the spline's third derivative jumps and
-    ``|q''|`` peaks, so they must be grid points.
-    """
-    pieces = np.maximum(1, np.rint(np.diff(knots) * (grid_points - 1)).astype(int))
-    first = np.repeat(np.cumsum(pieces) - pieces, pieces)  # index of each piece's interval start
-    frac = (np.arange(first.size) - first) / np.repeat(pieces, pieces)
-    return np.append(np.repeat(knots[:-1], pieces) + frac * np.repeat(np.diff(knots), pieces), 1.0)
-
-
-def _limit_excess(spline: CubicSpline, knots: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> float:
+def _limit_excess(spline: CubicSpline, knots: Array, lower: Array, upper: Array) -> float:
     """Largest excursion [rad] of the spline beyond the joint limits (0 when inside), sampled densely."""
     f = np.linspace(0.0, 1.0, _SPLINE_CHECK_SAMPLES, endpoint=False)
     s = np.append((knots[:-1, None] + np.diff(knots)[:, None] * f).ravel(), 1.0)
     q = spline(s)
     return float(max(np.max(lower - q), np.max(q - upper), 0.0))
-
-
-def _solve_toppra(q_spline, knots, Qk, p_spline, grid, robot, opts: TimingOptions):
-    """Run TOPPRA; return ``(sd (N + 1,), None)`` or ``(None, reason)``."""
-    ta, algo, constraint = _toppra()
-    path = ta.SplineInterpolator(knots, Qk, bc_type="natural")
-    colloc = constraint.DiscretizationType.Collocation
-    second_order = [
-        constraint.JointAccelerationConstraint(np.full(9, opts.acceleration_limit), discretization_scheme=colloc),
-        _object_constraint_class()(p_spline, opts.object_acceleration_limit),
-    ]
-    if opts.use_torque:
-        tau = _torque_bound(np.array([robot.gravity_torques(q) for q in q_spline(grid)]), opts)
-        second_order.append(
-            constraint.JointTorqueConstraint(
-                lambda q, v, a: robot.inverse_dynamics(q, v, a),
-                np.stack([-tau, tau], axis=1),
-                np.zeros(9),
-                discretization_scheme=colloc,
-            )
-        )
-    three_point = _three_point_class()
-    constraints = [constraint.JointVelocityConstraint(np.full(9, opts.velocity_limit))]
-    constraints += [three_point(c) for c in second_order]
-    try:
-        instance = algo.TOPPRA(constraints, path, gridpoints=grid, solver_wrapper="seidel")
-        _, sd, _ = instance.compute_parameterization(0.0, 0.0)
-        code = instance.problem_data.return_code
-    except (ValueError, ArithmeticError, RuntimeError, ta.exceptions.ToppraError) as exc:  # numerical failures
-        logger.info("TOPPRA raised %r", exc)
-        return None, f"{type(exc).__name__}: {exc}"
-    if code != algo.ParameterizationReturnCode.Ok or sd is None or not np.all(np.isfinite(sd)):
-        logger.info("TOPPRA failed: %s", code)
-        return None, getattr(code, "name", str(code))
-    sd = np.maximum(np.asarray(sd, dtype=float), 0.0)
-    if np.any(sd[:-1] + sd[1:] <= 1e-12):
-        return None, "zero path velocity inside the path"
-    return sd, None
-
-
-@lru_cache(maxsize=1)
-def _toppra():
-    """Import toppra lazily (it imports matplotlib, ~1 s)."""
-    import toppra
-    import toppra.algorithm
-    import toppra.constraint
-
-    return toppra, toppra.algorithm, toppra.constraint
-
-
-@lru_cache(maxsize=1)
-def _object_constraint_class():
-    """The TOPPRA constraint ``|p'(s) u + p''(s) x| <= a_max`` per axis (class built on first use)."""
-    _, _, constraint = _toppra()
-
-    class ObjectAccelerationConstraint(constraint.LinearConstraint):
-        """Canonical linear constraint on the object's linear acceleration (collocation; see ThreePointConstraint).
-
-        With ``u = sdd`` and ``x = sd^2``: ``a = p'(s)``, ``b = p''(s)``, ``c = 0``,
-        ``F = [I; -I]``, ``g = a_max`` (3 axes, 6 rows).
-        """
-
-        def __init__(self, position_spline: CubicSpline, a_max: float):
-            super().__init__()
-            self._dp = position_spline.derivative(1)
-            self._ddp = position_spline.derivative(2)
-            self.dof = 3
-            self.identical = True
-            self._F = np.vstack((np.eye(3), -np.eye(3)))
-            self._g = np.full(6, float(a_max))
-            self._format_string = f"    Object acceleration limit: {a_max} m/s^2 per axis\n"
-
-        def compute_constraint_params(self, path, gridpoints):
-            a, b = self._dp(gridpoints), self._ddp(gridpoints)
-            return a, b, np.zeros_like(a), self._F, self._g, None, None
-
-    return ObjectAccelerationConstraint
-
-
-@lru_cache(maxsize=1)
-def _three_point_class():
-    """Wrapper enforcing a collocation constraint at both ends and the middle of every grid interval."""
-    _, _, constraint = _toppra()
-
-    class ThreePointConstraint(constraint.LinearConstraint):
-        """Canonical linear constraint ``a(s) u + b(s) x + c(s) = v, F v <= g`` on stage ``i``
-        at ``s_i``, ``(s_i + s_{i+1}) / 2`` and ``s_{i+1}``.
-
-        On stage ``i`` the path acceleration ``u`` is constant, so ``x`` at a
-        distance ``d`` past ``s_i`` is ``x + 2 d u``: the constraint there is
-        ``(a + 2 d b) u + b x + c``, linear in ``(u, x)``. TOPPRA's
-        interpolation scheme uses the two ends; the midpoint cuts the
-        overshoot between grid points. ``base`` must be pointwise in ``s``
-        (its parameters at any ``s`` array), with identical ``F``, ``g``.
-        """
-
-        def __init__(self, base):
-            super().__init__()
-            base.set_discretization_type(constraint.DiscretizationType.Collocation)
-            self.base = base
-            self.dof = base.get_dof()
-            self.identical = True
-            self._format_string = "    Three-point version of:\n" + base._format_string
-
-        def compute_constraint_params(self, path, gridpoints):
-            a, b, c, F, g, _, _ = self.base.compute_constraint_params(path, gridpoints)
-            mid = 0.5 * (gridpoints[:-1] + gridpoints[1:])
-            am, bm, cm, _, _, _, _ = self.base.compute_constraint_params(path, mid)
-            d = np.diff(gridpoints)[:, None]
-            m = a.shape[1]
-            A, B, C = (np.tile(v, (1, 3)) for v in (a, b, c))  # last stage: its own point only
-            A[:-1, m : 2 * m], B[:-1, m : 2 * m], C[:-1, m : 2 * m] = am + d * bm, bm, cm
-            A[:-1, 2 * m :], B[:-1, 2 * m :], C[:-1, 2 * m :] = a[1:] + 2.0 * d * b[1:], b[1:], c[1:]
-            k = F.shape[0]
-            F3 = np.zeros((3 * k, 3 * m))
-            for j in range(3):
-                F3[j * k : (j + 1) * k, j * m : (j + 1) * m] = F
-            return A, B, C, F3, np.tile(g, 3), None, None
-
-    return ThreePointConstraint
