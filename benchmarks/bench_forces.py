@@ -1,4 +1,4 @@
-"""Benchmark of rrc_opt.grasp.forces: force-closure test, margin and wrench distribution.
+"""Benchmark of rrc_opt.grasp's closure and distribution: force-closure test, margin and wrench distribution.
 
 Run:  .venv/bin/python benchmarks/bench_forces.py [--repeats 7] [--calls 200]
 
@@ -9,8 +9,9 @@ figure least disturbed by other processes). Cases:
 - closure test (``is_force_closure``): random 3-contact grasps of the cube
   (about 12 % in closure, the planner's workload), and closure grasps only.
   The test is an NNLS cone test plus an SVD: no QP object, so cold = warm.
-- margin (``force_closure_margin``) of closure grasps: warm = the cached
-  ProxSuite LP object is reused; cold = a new QP object for every call.
+- margin (``force_closure_margin``) of closure grasps: the t* LP through
+  qpsolvers (ProxQP), warm-started from the closure certificate; it keeps no
+  solver state between calls.
 - wrench distribution (``WrenchDistributor.solve``, 3 contacts, min normal
   force 0.1 N): "control loop" = a slowly rotating grasp with a slowly varying
   wrench (consecutive problems close, as at 1 kHz), warm = one distributor
@@ -32,10 +33,14 @@ from pathlib import Path
 
 import numpy as np
 import proxsuite
+import qpsolvers
 import scipy
 
 from rrc_opt.grasp import WrenchDistributor, force_closure_margin, is_force_closure
-from rrc_opt.grasp import forces as _forces
+
+# Private kernels, for the solver-only figures (where the time goes).
+from rrc_opt.grasp.closure import _closure_test, _lambda_min
+from rrc_opt.grasp.cones import _default_scale, _frames, _grasp_matrix, _normalise, _primitive_wrenches, _validate_grasp
 from rrc_opt.model.objects import CUBE
 
 MU = 0.5
@@ -44,14 +49,12 @@ RESULTS = Path(__file__).resolve().parent / "results" / "bench_forces.json"
 GRAVITY = np.r_[0.0, 0.0, CUBE.mass * 9.81, 0.0, 0.0, 0.0]  # holding the cube [N, N m]
 
 
-def _time(fn, args_list, repeats: int, before=None) -> dict:
-    """Median and min over repeats of the mean time per call [us]; ``before`` runs untimed."""
+def _time(fn, args_list, repeats: int) -> dict:
+    """Median and min over repeats of the mean time per call [us]."""
     means = []
     for _ in range(repeats):
         total = 0.0
         for args in args_list:
-            if before is not None:
-                before()
             t0 = time.perf_counter()
             fn(*args)
             total += time.perf_counter() - t0
@@ -66,10 +69,6 @@ def _grasps(rng, n, closure_only: bool):
         if not closure_only or is_force_closure(p, -outward, MU):
             out.append((p, -outward))
     return out
-
-
-def _clear_closure_lps():
-    _forces._CLOSURE_LPS.clear()  # private: forces a new ProxSuite LP object ("cold")
 
 
 def main(argv=None) -> dict:
@@ -90,9 +89,8 @@ def main(argv=None) -> dict:
     rows["closure test, random grasps"] = _time(lambda p, n: is_force_closure(p, n, MU), mixed, repeats)
     rows["closure test, closure grasps"] = _time(lambda p, n: is_force_closure(p, n, MU), closed, repeats)
     margin = lambda p, n: force_closure_margin(p, n, MU, scale=0.0325)  # noqa: E731
-    rows["margin, closure grasps, warm"] = _time(margin, closed, repeats)
-    rows["margin, closure grasps, cold"] = _time(margin, closed, repeats, before=_clear_closure_lps)
-    rows["margin, random grasps, warm"] = _time(margin, mixed, repeats)
+    rows["margin, closure grasps"] = _time(margin, closed, repeats)
+    rows["margin, random grasps"] = _time(margin, mixed, repeats)
 
     # Wrench distribution: a control-loop sequence (1 ms steps of a slow motion).
     p0, n0 = closed[0]
@@ -127,21 +125,22 @@ def main(argv=None) -> dict:
     fqp = warm._qps[3]
     prepared = []
     for p, n, w in loop:
-        nn = _forces._normalise(np.asarray(n, float))
-        scale = _forces._default_scale(p.tolist())
+        nn = _normalise(np.asarray(n, float))
+        scale = _default_scale(p.tolist())
         b = w.copy()
         b[3:] /= scale
-        prepared.append((_forces._grasp_matrix(p, scale).copy(), b, fqp.constraints(_forces._frames(nn)).copy()))
+        prepared.append((_grasp_matrix(p, scale).copy(), b, fqp.constraints(_frames(nn)).copy()))
     qp_only = lambda A, b, C: fqp.solve(A, b, C, "warm")  # noqa: E731
     rows["  of which ProxSuite update + solve (warm)"] = _time(qp_only, prepared, repeats)
     certs = []
     for p, n in closed:
-        pp, nn, mu, m, s = _forces._validate_grasp(p, n, MU, 4, 0.0325)
-        W = _forces._primitive_wrenches(pp, nn, mu, m, s)
-        closed_, sigma, t_low, lam = _forces._closure_test(W, 1e-9)
-        if lam is not None:
-            certs.append((W, t_low, lam))
-    rows["  of which ProxSuite LP (margin, warm)"] = _time(_forces._lambda_min, certs, repeats)
+        pp, nn, mu, m, s = _validate_grasp(p, n, MU, 4, 0.0325)
+        W = _primitive_wrenches(pp, nn, mu, m, s)
+        test = _closure_test(W, 1e-9)
+        if test.lam is not None:
+            certs.append((W, test.t_low, test.lam))
+    rows["  of which closure test (margin)"] = _time(lambda W, t, lam: _closure_test(W, 1e-9), certs, repeats)
+    rows["  of which qpsolvers ProxQP LP (margin, warm)"] = _time(_lambda_min, certs, repeats)
 
     found = {
         "control loop": all(warm.solve(*a).found for a in loop),
@@ -163,7 +162,12 @@ def main(argv=None) -> dict:
             "loadavg_before": load_before,
             "loadavg_after": os.getloadavg(),
         },
-        "versions": {"numpy": np.__version__, "scipy": scipy.__version__, "proxsuite": proxsuite.__version__},
+        "versions": {
+            "numpy": np.__version__,
+            "scipy": scipy.__version__,
+            "proxsuite": proxsuite.__version__,
+            "qpsolvers": qpsolvers.__version__,
+        },
     }
 
     width = max(len(k) for k in rows)

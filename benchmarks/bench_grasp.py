@@ -17,7 +17,7 @@ import numpy as np
 from _timing import print_table, save, time_call
 
 from rrc_opt import CUBE, CUBOID, Pose, TriFinger, sample_initial_pose
-from rrc_opt.grasp.forces import WrenchDistributor, force_closure_margin, is_force_closure
+from rrc_opt.grasp import WrenchDistributor, force_closure_margin, is_force_closure
 from rrc_opt.grasp.sampler import GraspSampler, heuristic_contacts
 
 
@@ -44,7 +44,8 @@ def force_figures() -> dict:
     t = np.arange(2000) * 1e-3
     smooth = np.stack([0.2 * np.sin(3 * t), 0.2 * np.cos(2 * t), CUBE.mass * 9.81 + 0.1 * np.sin(5 * t),
                        0.004 * np.sin(4 * t), 0.004 * np.cos(3 * t), 0.002 * np.sin(t)], axis=1)
-    jumpy = [np.array([*rng.normal(0, 0.2, 3) + [0, 0, CUBE.mass * 9.81], *rng.normal(0, 0.005, 3)]) for _ in range(200)]
+    jumpy = [np.array([*rng.normal(0, 0.2, 3) + [0, 0, CUBE.mass * 9.81], *rng.normal(0, 0.005, 3)])
+             for _ in range(200)]
     dist = WrenchDistributor(n_contacts=3, mu=CUBE.friction)
     k = {"i": 0}
 
@@ -92,10 +93,11 @@ def main() -> None:
     robot = TriFinger.load()
     forces = force_figures()
     samp = sampler_figures(robot)
-    rows = [(k, f"{v['median_us']:.1f} µs", "<= 30 µs" if k in ("force_closure_test", "wrench_distribution_warm") else "")
-            for k, v in forces.items()]
+    targeted = ("force_closure_test", "wrench_distribution_warm")
+    rows = [(k, f"{v['median_us']:.1f} µs", "<= 30 µs" if k in targeted else "") for k, v in forces.items()]
     for name, v in samp.items():
-        rows.append((f"{name}: first feasible grasp", f"{v['first_grasp_ms_median']:.2f} ms (p95 {v['first_grasp_ms_p95']:.2f})", "<= 5 ms"))
+        first = f"{v['first_grasp_ms_median']:.2f} ms (p95 {v['first_grasp_ms_p95']:.2f})"
+        rows.append((f"{name}: first feasible grasp", first, "<= 5 ms"))
         rows.append((f"{name}: feasible grasps / s", f"{v['feasible_grasps_per_s_median']:.0f}", ""))
         rows.append((f"{name}: poses with a grasp", f"{v['poses_with_a_grasp']:.2f}", ""))
     print_table(rows, ("quantity", "median", "target"))

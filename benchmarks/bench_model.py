@@ -1,18 +1,22 @@
-"""Model benchmark: FK, Jacobians, IK, collision checks and MuJoCo stepping.
+"""Model benchmark: FK, Jacobians, IK, collision checks, the grasp sampler and MuJoCo stepping.
 
 Prints a table and saves benchmarks/results/bench_model.json. Each figure is the
 median over 7 repeats. Targets: fingertip FK <= 5 µs, IK <= 30 µs per finger,
-full collision check <= 20 µs, MuJoCo >= 20 000 steps/s.
+full collision check <= 20 µs, MuJoCo >= 20 000 steps/s. The sampler figures are
+the time of a fixed amount of work (every grasp of the heuristic batch and four
+random batches, seed 0, no time limit), with and without a goal pose.
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 import numpy as np
 from _timing import print_table, save, time_call
 
 from rrc_opt import Pose, TriFinger
+from rrc_opt.grasp.sampler import GraspOptions, GraspSampler
 from rrc_opt.model.collision import CollisionModel
 from rrc_opt.model.mujoco_scene import build_scene
 
@@ -23,7 +27,7 @@ def mujoco_rate(scene, robot, moving: bool, steps: int = 20_000, repeats: int = 
     """Median steps per second [1/s], physics plus the PD + gravity controller when ``moving``."""
     rates = []
     kp, kd = 2.0, 0.05
-    for r in range(repeats):
+    for _ in range(repeats):
         scene.reset(robot.default_q, object_pose=Pose([0.0, 0.0, 0.0325]))
         t0 = time.perf_counter()
         for k in range(steps):
@@ -35,6 +39,30 @@ def mujoco_rate(scene, robot, moving: bool, steps: int = 20_000, repeats: int = 
             scene.step()
         rates.append(steps / (time.perf_counter() - t0))
     return float(np.median(rates))
+
+
+def sampler_figures(robot: TriFinger, cm: CollisionModel) -> dict:
+    """Time [µs] to draw every grasp of five batches (heuristic + four random), cube and cuboid."""
+    out = {}
+    options = GraspOptions(max_batches=4)
+    for name, start, goal in (
+        ("cube", Pose([0.03, -0.02, 0.0325]), Pose([-0.02, 0.05, 0.06], [0.0, 0.3826834, 0.0, 0.9238795])),
+        ("cuboid", Pose([0.03, -0.02, 0.01]), Pose([-0.02, 0.05, 0.05], [0.3826834, 0.0, 0.0, 0.9238795])),
+    ):
+        sampler = GraspSampler(robot, name, options, collision=cm if name == "cube" else None)
+        out[f"sampler_{name}_5_batches"] = time_call(draw_all(sampler, start, robot.default_q, None), 3)
+        out[f"sampler_{name}_5_batches_with_goal"] = time_call(draw_all(sampler, start, robot.default_q, goal), 3)
+    return out
+
+
+def draw_all(sampler: GraspSampler, start: Pose, q0: np.ndarray, goal: Pose | None) -> Callable[[], int]:
+    """A call that draws every grasp of ``sampler`` at ``start`` (towards ``goal``), seed 0, no time limit."""
+    return lambda: sum(1 for _ in sampler.sample(start, q0, 0, budget=600.0, goal_pose=goal))
+
+
+def per_item(timing: dict, n: int) -> dict:
+    """The times [µs] of a call over ``n`` items, per item."""
+    return {k: (v / n if k.endswith("us") else v) for k, v in timing.items()}
 
 
 def main() -> None:
@@ -54,7 +82,7 @@ def main() -> None:
     res = {}
     res["fk"] = time_call(lambda: robot.fingertip_positions(Q[nxt()]), 5000)
     res["fk_batch_1000_per_config"] = time_call(lambda: robot.fingertip_positions_batch(Q), 20)
-    res["fk_batch_1000_per_config"] = {k: (v / 1000 if k.endswith("us") else v) for k, v in res["fk_batch_1000_per_config"].items()}
+    res["fk_batch_1000_per_config"] = per_item(res["fk_batch_1000_per_config"], 1000)
     res["jacobians"] = time_call(lambda: robot.fingertip_jacobians(Q[nxt()]), 5000)
     res["gravity"] = time_call(lambda: robot.gravity_torques(Q[nxt()]), 5000)
 
@@ -65,7 +93,7 @@ def main() -> None:
     res["ik_finger"] = time_call(ik, 5000)
     seeds = np.roll(Q[:, :3], 1, axis=0)
     res["ik_batch_1000_per_target"] = time_call(lambda: robot.ik_finger_batch(0, P[:, 0], seeds), 20)
-    res["ik_batch_1000_per_target"] = {k: (v / 1000 if k.endswith("us") else v) for k, v in res["ik_batch_1000_per_target"].items()}
+    res["ik_batch_1000_per_target"] = per_item(res["ik_batch_1000_per_target"], 1000)
     fi = {"i": 0}
 
     def coll_free():
@@ -76,6 +104,7 @@ def main() -> None:
     res["collision_full"] = time_call(coll_free, 3000)
     res["collision_random_q"] = time_call(lambda: cm.in_collision(Q[nxt()], pose), 3000)
     res["min_distance"] = time_call(lambda: cm.min_distance(free[nxt() % len(free)], pose), 1000)
+    res.update(sampler_figures(robot, cm))
     scene = build_scene("cube")
     res["mujoco_steps_per_s_rest"] = mujoco_rate(scene, robot, moving=False)
     res["mujoco_steps_per_s_pd"] = mujoco_rate(scene, robot, moving=True)
@@ -84,7 +113,8 @@ def main() -> None:
     for k, v in res.items():
         if isinstance(v, dict):
             tgt = TARGETS.get(k)
-            rows.append((k, f"{v['median_us']:.2f} µs", f"<= {tgt} µs" if tgt else "", ("ok" if v["median_us"] <= tgt else "MISS") if tgt else ""))
+            verdict = ("ok" if v["median_us"] <= tgt else "MISS") if tgt else ""
+            rows.append((k, f"{v['median_us']:.2f} µs", f"<= {tgt} µs" if tgt else "", verdict))
         else:
             rows.append((k, f"{v:,.0f} steps/s", ">= 20,000 steps/s", "ok" if v >= 20_000 else "MISS"))
     print_table(rows, ("quantity", "median", "target", ""))

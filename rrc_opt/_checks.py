@@ -1,21 +1,29 @@
-"""Input validation shared by the public functions (internal)."""
+"""Input validation shared by the public functions (internal).
+
+Each check returns the validated value in its canonical type (a float64 array, a float, a generator) or
+raises :class:`~rrc_opt.errors.InvalidInputError` naming the argument, the bad value and the valid range.
+"""
 
 from __future__ import annotations
 
 import math
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from .errors import InvalidInputError
 
+__all__ = ["as_array", "unit_quaternion", "positive", "number", "as_rng"]
 
-def as_array(value, shape: tuple, name: str) -> np.ndarray:
+
+def as_array(value: ArrayLike, shape: tuple[int, ...], name: str) -> NDArray[np.float64]:
     """Return ``value`` as a finite float64 array of ``shape``.
 
     ``shape`` may contain ``-1`` for an axis of any length. Raises
     :class:`InvalidInputError` naming ``name`` when the shape is wrong or a value
-    is NaN or infinite.
+    is NaN or infinite. A float64 ``numpy.ndarray`` is returned as it is (not copied).
     """
+    arr: NDArray[np.float64]
     if type(value) is np.ndarray and value.dtype == np.float64:
         arr = value
     else:
@@ -31,7 +39,7 @@ def as_array(value, shape: tuple, name: str) -> np.ndarray:
     return arr
 
 
-def unit_quaternion(value, name: str, tol: float = 1e-3) -> np.ndarray:
+def unit_quaternion(value: ArrayLike, name: str, tol: float = 1e-3) -> NDArray[np.float64]:
     """Return ``value`` as a (4,) unit quaternion (x, y, z, w), renormalised.
 
     Raises :class:`InvalidInputError` when its norm differs from 1 by more than
@@ -41,13 +49,14 @@ def unit_quaternion(value, name: str, tol: float = 1e-3) -> np.ndarray:
     n = float(np.linalg.norm(q))
     if abs(n - 1.0) > tol:
         raise InvalidInputError(f"{name} must be a unit quaternion (x, y, z, w), got {q.tolist()} with norm {n:.6g}")
-    return q / n
+    out: NDArray[np.float64] = q / n
+    return out
 
 
-def positive(value, name: str) -> float:
-    """Return ``value`` as a float, raising :class:`InvalidInputError` unless finite and > 0."""
+def positive(value: object, name: str) -> float:
+    """Return ``float(value)``, raising :class:`InvalidInputError` unless it converts to a finite number > 0."""
     try:
-        v = float(value)
+        v = float(value)  # type: ignore[arg-type]  # any value: what float() rejects is reported below
     except (TypeError, ValueError) as exc:
         raise InvalidInputError(f"{name} must be a positive number, got {value!r}") from exc
     if not np.isfinite(v) or v <= 0.0:
@@ -55,7 +64,7 @@ def positive(value, name: str) -> float:
     return v
 
 
-def number(value, name: str, *, low: float = 0.0, strict: bool = False) -> float:
+def number(value: object, name: str, *, low: float = 0.0, strict: bool = False) -> float:
     """Return ``value`` as a float, raising :class:`InvalidInputError` unless it is a real number (not a
     bool or a string), finite and >= ``low`` (> ``low`` when ``strict``)."""
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
@@ -66,7 +75,7 @@ def number(value, name: str, *, low: float = 0.0, strict: bool = False) -> float
     return v
 
 
-def _fmt(shape: tuple) -> str:
+def _fmt(shape: tuple[int, ...]) -> str:
     return "(" + ", ".join("n" if s == -1 else str(s) for s in shape) + ("," if len(shape) == 1 else "") + ")"
 
 

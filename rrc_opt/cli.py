@@ -4,6 +4,10 @@
 object pose and a goal (or reads the goal), and runs a full episode
 (:func:`rrc_opt.plan_and_execute`): plan, grasp, track, hold, re-plan after a
 drop, printing what happens as it happens, then the reward and the final cost.
+
+``rrc-opt eval`` runs a sweep of episodes (objects x levels x episodes x variants) in a process pool or on
+Ray and writes ``episodes.jsonl``, ``summary.md`` and ``summary.json`` (:mod:`rrc_opt.evaluation`);
+``rrc-opt plot`` draws a sweep's figures; ``rrc-opt render`` writes a video of one episode.
 """
 
 from __future__ import annotations
@@ -63,6 +67,61 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _eval(args: argparse.Namespace) -> int:
+    from .errors import InvalidInputError
+    from .evaluation import ABLATIONS, VARIANTS, load_variants, parse_override, run_sweep, sweep_specs, write_summary
+
+    known = dict(VARIANTS)
+    if args.variants_file:
+        known.update(load_variants(args.variants_file))
+    names = [v for v in args.variants.split(",") if v] if args.variants else ["default"]
+    if names == ["ablations"]:
+        names = list(ABLATIONS)
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        raise InvalidInputError(f"unknown variant(s) {unknown}; known: {', '.join(known)} (or 'ablations')")
+    common = dict(parse_override(text) for text in args.set)
+    variants = {n: {**known[n], **common} for n in names}
+    objects = [o for o in args.objects.split(",") if o]
+    try:
+        levels = [int(v) for v in args.levels.split(",") if v]
+    except ValueError as exc:
+        raise InvalidInputError(f"levels must be a comma-separated list of 1-4, got {args.levels!r}") from exc
+    specs = sweep_specs(objects, levels, args.episodes, variants, args.duration, args.base_seed, args.first)
+    command = "rrc-opt " + " ".join(sys.argv[1:]) if args.command_text is None else args.command_text
+    print(f"== rrc_opt: {len(specs)} episodes ({len(objects)} objects x {len(levels)} levels x "
+          f"{args.episodes} episodes x {len(variants)} variants), {args.duration:g} s each, into {args.out}")
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(specs), unit="episode", dynamic_ncols=True, disable=args.quiet)
+    errors = 0
+
+    def on_row(row: dict[str, object]) -> None:
+        nonlocal errors
+        errors += row["status"] != "ok"
+        bar.update(1)
+        bar.set_postfix(errors=errors)
+
+    interrupted = False
+    try:
+        rows = run_sweep(specs, args.out, jobs=args.jobs, backend=args.backend, ray_address=args.ray_address,
+                         resume=args.resume, on_row=on_row)
+    except KeyboardInterrupt:
+        interrupted = True
+        from .evaluation import read_rows
+
+        rows = read_rows(f"{args.out}/episodes.jsonl")
+    finally:
+        bar.close()
+    write_summary(rows, args.out, command)
+    with open(f"{args.out}/summary.md", encoding="utf-8") as f:
+        print(f.read())
+    if interrupted:
+        print(f"interrupted: {len(rows)} episodes kept; run again with --resume to go on", file=sys.stderr)
+        return 130
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="rrc-opt", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -72,11 +131,29 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--seed", type=int, default=0)
     run.add_argument("--goal", help="RRC goal JSON (a string or a file) instead of a sampled goal")
     run.add_argument("--duration", type=float, default=120.0, help="episode length [s] of simulated time")
+    ev = sub.add_parser("eval", help="run a sweep of episodes and summarise it")
+    ev.add_argument("--objects", default="cube,cuboid", help="comma-separated: cube, cuboid")
+    ev.add_argument("--levels", default="1,2,3,4", help="comma-separated levels 1-4")
+    ev.add_argument("--episodes", type=int, default=20, help="episodes per object, level and variant")
+    ev.add_argument("--first", type=int, default=0, help="index of the first episode of each cell")
+    ev.add_argument("--duration", type=float, default=120.0, help="episode length [s] of simulated time")
+    ev.add_argument("--variants", default="", help="comma-separated variant names, or 'ablations'")
+    ev.add_argument("--variants-file", help="a TOML or JSON file of named variants")
+    ev.add_argument("--set", action="append", default=[], metavar="PATH=VALUE",
+                    help="an option override for every variant, e.g. plan.mode=rrt_only (repeatable)")
+    ev.add_argument("--jobs", type=int, default=None, help="worker processes (default: all cores)")
+    ev.add_argument("--backend", choices=["process", "ray"], default="process")
+    ev.add_argument("--ray-address", help="join the Ray cluster at this address (default: a local Ray)")
+    ev.add_argument("--out", default="results", help="output folder")
+    ev.add_argument("--resume", action="store_true", help="skip the episodes already in OUT/episodes.jsonl")
+    ev.add_argument("--base-seed", type=int, default=0, help="seed of the problem sequence")
+    ev.add_argument("--quiet", action="store_true", help="no progress bar")
+    ev.add_argument("--command-text", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     from .errors import RrcOptError
 
     try:
-        return _run(args)
+        return _eval(args) if args.command == "eval" else _run(args)
     except RrcOptError as exc:
         print(f"rrc-opt: error: {exc}", file=sys.stderr)
         return 2

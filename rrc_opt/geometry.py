@@ -202,6 +202,7 @@ class Pose:
 
     position: Array
     orientation: Array
+    _R: Array | None
 
     def __init__(self, position: ArrayLike, orientation: ArrayLike = (0.0, 0.0, 0.0, 1.0)) -> None:
         p = as_array(position, (3,), "position").copy()

@@ -15,11 +15,13 @@ from __future__ import annotations
 import json
 import math
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from functools import lru_cache
+from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
 from ._checks import as_array, as_rng, unit_quaternion
@@ -46,6 +48,8 @@ __all__ = [
     "LEVELS",
 ]
 
+Array = NDArray[np.float64]
+
 EPISODE_STEPS = 120_000
 """Control steps of an episode at 1 kHz (two minutes)."""
 LEVELS = (1, 2, 3, 4)
@@ -59,21 +63,21 @@ class Goal:
     level: int
     obj: ObjectSpec = CUBE
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         object.__setattr__(self, "obj", get_object(self.obj))
         if not isinstance(self.pose, Pose):
             raise InvalidInputError(f"pose must be a Pose, got {type(self.pose).__name__}")
         validate_goal(self.pose, self.level, self.obj)
         object.__setattr__(self, "level", int(self.level))
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         """The RRC goal format ``{"difficulty": ..., "goal": {"position": ..., "orientation": ...}}``."""
         return {
             "difficulty": self.level,
             "goal": {"position": self.pose.position.tolist(), "orientation": self.pose.orientation.tolist()},
         }
 
-    def to_json(self, path: str | os.PathLike | None = None) -> str:
+    def to_json(self, path: str | os.PathLike[str] | None = None) -> str:
         """Serialise to the RRC goal JSON format; also write it to ``path`` when given."""
         text = json.dumps(self.to_dict())
         if path is not None:
@@ -82,11 +86,11 @@ class Goal:
         return text
 
     @classmethod
-    def from_dict(cls, data: dict, obj="cube") -> Goal:
+    def from_dict(cls, data: Mapping[str, Any], obj: ObjectSpec | str = "cube") -> Goal:
         """Read the RRC goal format (see :meth:`to_dict`). The format does not name the object: pass ``obj``."""
         try:
             goal = data["goal"]
-            return cls(Pose(goal["position"], goal["orientation"]), data["difficulty"], obj)
+            return cls(Pose(goal["position"], goal["orientation"]), data["difficulty"], get_object(obj))
         except (KeyError, TypeError) as exc:
             raise InvalidInputError(
                 'goal data must look like {"difficulty": 4, "goal": {"position": [x, y, z], '
@@ -94,7 +98,7 @@ class Goal:
             ) from exc
 
     @classmethod
-    def from_json(cls, source: str | os.PathLike, obj="cube") -> Goal:
+    def from_json(cls, source: str | os.PathLike[str], obj: ObjectSpec | str = "cube") -> Goal:
         """Read a goal from a JSON string or from a file path."""
         text = str(source)
         if not text.lstrip().startswith("{"):
@@ -118,12 +122,12 @@ class State:
         obj: the object being manipulated (an :class:`~rrc_opt.ObjectSpec`, or its name).
     """
 
-    q: np.ndarray
-    dq: np.ndarray
+    q: Array
+    dq: Array
     object_pose: Pose
     obj: ObjectSpec
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         q = as_array(self.q, (9,), "q").copy()
         dq = as_array(self.dq, (9,), "dq").copy()
         q.setflags(write=False)
@@ -135,7 +139,7 @@ class State:
             raise InvalidInputError(f"object_pose must be a Pose, got {type(self.object_pose).__name__}")
 
 
-def _check_level(level) -> int:
+def _check_level(level: object) -> int:
     if isinstance(level, bool) or not isinstance(level, (int, np.integer)) or int(level) not in LEVELS:
         raise InvalidInputError(f"level must be one of {LEVELS}, got {level!r}")
     return int(level)
@@ -146,13 +150,13 @@ def bounding_radius(obj: ObjectSpec) -> float:
     return float(np.linalg.norm(obj.half_size))
 
 
-def _random_xy(obj: ObjectSpec, rng: np.random.Generator) -> np.ndarray:
+def _random_xy(obj: ObjectSpec, rng: np.random.Generator) -> Array:
     r = (ARENA_RADIUS - bounding_radius(obj)) * np.sqrt(rng.uniform())
     theta = rng.uniform(0.0, 2.0 * np.pi)
     return np.array([r * np.cos(theta), r * np.sin(theta)])
 
 
-def sample_goal(level: int, obj="cube", rng=0) -> Goal:
+def sample_goal(level: int, obj: ObjectSpec | str = "cube", rng: np.random.Generator | int = 0) -> Goal:
     """Sample a goal of difficulty ``level`` for ``obj``.
 
     Level 1: random xy on the floor; 2: fixed at (0, 0, min_height + 0.05);
@@ -166,25 +170,25 @@ def sample_goal(level: int, obj="cube", rng=0) -> Goal:
         rng: ``numpy.random.Generator`` or int seed.
     """
     level = _check_level(level)
-    obj = get_object(obj)
-    rng = as_rng(rng)
-    h = obj.min_height
+    spec = get_object(obj)
+    gen = as_rng(rng)
+    h = spec.min_height
     if level == 2:
         pos = np.array([0.0, 0.0, h + 0.05])
     else:
-        xy = _random_xy(obj, rng)
+        xy = _random_xy(spec, gen)
         if level == 1:
             z = h
         elif level == 3:
-            z = rng.uniform(h, MAX_HEIGHT)
+            z = gen.uniform(h, MAX_HEIGHT)
         else:
-            z = rng.uniform(bounding_radius(obj), MAX_HEIGHT)
+            z = gen.uniform(bounding_radius(spec), MAX_HEIGHT)
         pos = np.array([xy[0], xy[1], z])
     if level == 4:
-        quat = Rotation.random(random_state=rng).as_quat()
+        quat = Rotation.random(random_state=gen).as_quat()
     else:
-        quat = yaw_quat(rng.uniform(0.0, 2.0 * np.pi))
-    return Goal(Pose(pos, quat), level, obj)
+        quat = yaw_quat(gen.uniform(0.0, 2.0 * np.pi))
+    return Goal(Pose(pos, quat), level, spec)
 
 
 # The six rotations that turn each face of the object up (the object's +z, -z, -x, +x, -y, +y axes).
@@ -201,11 +205,18 @@ _FACE_UP = (
 def resting_faces(obj: ObjectSpec | str = "cube") -> tuple[list[Rotation], float]:
     """The rotations that rest ``obj`` on one of its largest faces (any face for the cube, the four long
     faces for the cuboid, never a 2 x 2 cm end), and the centre height [m] when resting so."""
-    obj = get_object(obj)
+    faces, low = _resting_faces(get_object(obj))
+    return [_FACE_UP[i] for i in faces], low
+
+
+@lru_cache(maxsize=16)
+def _resting_faces(spec: ObjectSpec) -> tuple[tuple[int, ...], float]:
+    """Indices into ``_FACE_UP`` of the resting rotations of ``spec`` and its resting centre height [m]
+    (computed once per object)."""
     # Centre height when resting in each orientation: the rotated half-extent along world z.
-    heights = np.array([np.abs(r.apply(np.diag(obj.half_size))[:, 2]).max() for r in _FACE_UP])
+    heights = np.array([np.abs(r.apply(np.diag(spec.half_size))[:, 2]).max() for r in _FACE_UP])
     low = float(heights.min())
-    return [_FACE_UP[i] for i in np.flatnonzero(heights <= low + 1e-12)], low
+    return tuple(int(i) for i in np.flatnonzero(heights <= low + 1e-12)), low
 
 
 def sample_initial_pose(obj: ObjectSpec | str = "cube", rng: np.random.Generator | int = 0) -> Pose:
@@ -214,10 +225,10 @@ def sample_initial_pose(obj: ObjectSpec | str = "cube", rng: np.random.Generator
     The position is drawn like a level-1 goal. The object rests on one of its
     largest faces (:func:`resting_faces`).
     """
-    obj = get_object(obj)
+    spec = get_object(obj)
     gen = as_rng(rng)
-    xy = _random_xy(obj, gen)
-    faces, height = resting_faces(obj)
+    xy = _random_xy(spec, gen)
+    faces, height = resting_faces(spec)
     face = faces[int(gen.integers(len(faces)))]
     rot = Rotation.from_euler("z", gen.uniform(0.0, 2.0 * np.pi)) * face
     return Pose(np.array([xy[0], xy[1], height]), rot.as_quat())

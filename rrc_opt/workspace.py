@@ -7,7 +7,7 @@ about the origin, the floor's centre), no corner lies below the floor (z = 0) an
 higher than :data:`MAX_HEIGHT`; each bound is met to :data:`EPS`.
 
 A measured object in soft contact may sink into the floor or reach past the arena radius by a little:
-:func:`repair_start` moves it back by at most :data:`START_SINK_TOLERANCE`.
+:func:`repair_start` moves it back when it is off by at most :data:`START_SINK_TOLERANCE`.
 """
 
 from __future__ import annotations
@@ -61,7 +61,7 @@ def workspace_violation(corners: Array, pose: Pose, floor_tol: float = 0.0) -> s
     out = []
     zmin = float(C[:, 2].min())
     if zmin < -EPS - floor_tol:
-        out.append(f"lowest corner z = {zmin:.4f} m (>= {-floor_tol:g})")
+        out.append(f"lowest corner z = {zmin:.4f} m (>= {-floor_tol if floor_tol else 0.0:g})")
     r = float(np.sqrt(np.max(C[:, 0] ** 2 + C[:, 1] ** 2)))
     if r > ARENA_RADIUS + EPS:
         out.append(f"corner radius {r:.4f} m (<= {ARENA_RADIUS})")
@@ -71,8 +71,12 @@ def workspace_violation(corners: Array, pose: Pose, floor_tol: float = 0.0) -> s
 
 
 def repair_start(corners: Array, pose: Pose) -> Pose:
-    """``pose`` lifted out of the floor and moved in from the arena wall, each by at most
-    :data:`START_SINK_TOLERANCE` [m] (the same pose when it needs neither, or more than that).
+    """``pose`` lifted out of the floor and moved in from the arena wall, each only when the object is off by
+    at most :data:`START_SINK_TOLERANCE` [m] there (the same pose when it needs neither, or more than that).
+
+    The lift is the depth of the lowest corner below the floor. The move in takes the farthest corner in
+    along its radius to just inside :data:`ARENA_RADIUS`, then the next one that still reaches past, and so
+    on: the object moves by its reach past the wall, up to ~10 % more when two corners are near the wall.
 
     Args:
         corners: (k, 3) the object's corners in its own frame [m].

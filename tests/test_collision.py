@@ -1,9 +1,11 @@
+"""Tests of rrc_opt.model.collision: the capsule model of the fingers, its pairs and queries, and the wall test."""
+
 import numpy as np
 import pinocchio as pin
 import pytest
 
 from rrc_opt import CUBE, CUBOID, InvalidInputError, Pose
-from rrc_opt.model.collision import LINKS, WALL_LINKS, Capsule, CollisionModel, _sample_triangles, link_meshes
+from rrc_opt.model.collision import LINKS, WALL_LINKS, Capsule, CollisionModel, link_meshes
 
 
 @pytest.fixture(scope="module")
@@ -115,50 +117,6 @@ def test_tip_radius(cm):
     assert cm.tip_radius == pytest.approx(0.01, abs=1e-4)
 
 
-def test_wall_profile_contains_wall_mesh(cm):
-    """Every point of the wall mesh (sampled finer than the profile was built) lies outside the free space."""
-    import coal
-
-    from rrc_opt.model.trifinger import package_dir
-
-    mesh = coal.MeshLoader().load(str(package_dir() / "meshes" / "high_table_boundary.stl"))
-    V = np.asarray(mesh.vertices())
-    T = np.array([[mesh.tri_indices(i)[j] for j in range(3)] for i in range(mesh.num_tris)])
-    P = _sample_triangles(V, T, 0.0014)  # finer than the profile's 2 mm
-    r = np.hypot(P[:, 0], P[:, 1])
-    tier = np.clip(np.searchsorted(cm.wall.heights, P[:, 2], side="right") - 1, 0, None)
-    R = np.where(P[:, 2] > cm.wall.top, np.inf, np.asarray(cm.wall.radii)[tier])
-    for z in P[:: max(1, len(P) // 500), 2]:  # the vectorised lookup is radius_at
-        assert cm.wall.radius_at(z) == R[np.flatnonzero(P[:, 2] == z)[0]]
-    assert np.all(r >= R - 1e-9)
-    assert cm.wall.radius_at(0.01) == pytest.approx(0.195, abs=0.004)
-
-
-def test_wall_penetration_against_sampling(cm, rng):
-    """The closed-form wall test never reports clear when a sampled point of the capsule is in the wall."""
-    wall = cm.wall
-    hits = 0
-    for _ in range(3000):
-        c = np.append(rng.uniform(-0.25, 0.25, 2), rng.uniform(-0.02, 0.22))
-        a = c + rng.normal(0, 0.05, 3)
-        radius = rng.uniform(0.005, 0.03)
-        pen = wall.penetration(tuple(c), tuple(a), radius)
-        t = np.linspace(0, 1, 60)[:, None]
-        seg = c + t * (a - c)
-        # Points of the capsule: around the segment in its meridian plane (outward and up/down), on the surface.
-        radial = seg[:, :2] / np.maximum(np.linalg.norm(seg[:, :2], axis=1, keepdims=True), 1e-12)
-        samples = [np.column_stack([seg[:, :2] + radius * np.cos(phi) * radial, seg[:, 2] + radius * np.sin(phi)])
-                   for phi in np.linspace(-np.pi / 2, np.pi / 2, 7)]
-        P = np.concatenate(samples)
-        inside_wall = (P[:, 2] <= wall.top) & (P[:, 2] >= 0) & (
-            np.hypot(P[:, 0], P[:, 1]) > np.array([wall.radius_at(z) for z in P[:, 2]]) + 1e-9
-        )
-        if inside_wall.any():
-            hits += 1
-            assert pen > 0
-    assert hits > 100  # the check is exercised
-
-
 def test_upper_and_middle_links_never_reach_wall(robot, cm, rng):
     """Supports checking only the lower and tip links against the wall."""
     assert set(WALL_LINKS) == {"lower", "tip"}
@@ -183,3 +141,26 @@ def test_cuboid_model_and_bad_input(robot):
         cm2.in_collision(np.zeros(4))
     with pytest.raises(InvalidInputError):
         CollisionModel(robot, CUBE, margin=-0.01)
+
+
+def test_collisions_agree_with_coal_queries_pair_by_pair(robot, cm, rng):
+    """What Coal finds pair by pair on the model's placed geometry, and against the wall's own mesh, the model
+    reports too (at the wall it is conservative: its profile lies inside the mesh)."""
+    from verify import NEAR, collision_free
+
+    pose = Pose([0.02, -0.01, 0.05], [0.0, 0.0, 0.3826834, 0.9238795])
+    n_wall = n_pairs = 0
+    for q in rng.uniform(robot.lower, robot.upper, size=(300, 9)):
+        ok, ref = collision_free(cm, q, pose, [])
+        dist = cm.distances(q, pose)
+        for pair, d in ref.items():
+            if pair in dist and pair[1] != "wall":
+                assert dist[pair] >= d - 1e-9, pair  # equal where near, ref a lower bound where far
+                if d <= NEAR:
+                    assert dist[pair] == pytest.approx(d, abs=1e-9), pair
+                n_pairs += d < 0
+            elif pair[1] == "wall" and d < -1e-9:
+                assert dist[pair] < 0, pair
+                n_wall += 1
+        assert ok or cm.in_collision(q, pose)
+    assert n_wall > 20 and n_pairs > 20

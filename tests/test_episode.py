@@ -82,6 +82,10 @@ def test_cube_level_2_episode_lifts_the_cube_to_the_goal(robot, scene, seed):
     assert trace[:, 1].min() - 1e-9 <= res.mean_cost <= trace[:, 1].max() + 1e-9
     assert res.reward == pytest.approx(-10.0 * trace[:, 1].sum(), rel=0.02)
     assert res.reward > -0.5 * 12000 * trace[0, 1]  # better than holding the start pose for the episode
+    # The goal is reached: the first step within 0.02 lies where the 10 ms trace first comes within it.
+    assert res.reach_time is not None
+    first = trace[np.argmax(trace[:, 1] <= 0.02), 0]
+    assert first - 0.01 - 1e-9 <= res.reach_time <= first + 1e-9
 
 
 def test_cube_level_2_episode_with_object_pose_feedback(robot, scene):
@@ -92,7 +96,7 @@ def test_cube_level_2_episode_with_object_pose_feedback(robot, scene):
     goal = sample_goal(2, CUBE, rng)
     control = ControlOptions(kp_pos=20.0, kd_pos=0.5, kp_rot=0.05, kd_rot=0.002)
     res = plan_and_execute(State(robot.default_q, np.zeros(9), start, CUBE), goal,
-                           options=EpisodeOptions(duration=12.0, control=control, **_DETERMINISTIC), sim=scene)
+                           options=EpisodeOptions(duration=8.0, control=control, **_DETERMINISTIC), sim=scene)
     assert res.final_cost < 0.01 and res.drops == 0
     assert any(text == "trajectory done; holding" for _, text in res.events)
 
@@ -102,8 +106,9 @@ def test_cube_level_1_episode_carries_places_and_lets_go(robot, scene):
     start = sample_initial_pose(CUBE, rng)
     goal = sample_goal(1, CUBE, rng)
     state = State(robot.default_q, np.zeros(9), start, CUBE)
-    res = plan_and_execute(state, goal, options=EpisodeOptions(duration=10.0, **_DETERMINISTIC), sim=scene)
-    assert "placed at the goal; waiting" in [text for _, text in res.events]
+    opts = EpisodeOptions(duration=10.0, stop_at="placed at the goal", **_DETERMINISTIC)
+    res = plan_and_execute(state, goal, options=opts, sim=scene)
+    assert res.events[-2][1] == "placed at the goal; waiting" and res.steps < 10000
     assert res.final_cost < 0.02  # resting on the floor within ~8 mm of the goal
     assert abs(res.final_pose.position[2] - CUBE.min_height) < 1e-3
     m, d = scene.model, scene.data
@@ -121,7 +126,7 @@ def test_cube_regrasp_episode_sets_down_at_the_via_pose_and_goes_on(robot, scene
     goal = sample_goal(2, CUBE, rng)
     start = Pose([0.01, -0.01, CUBE.min_height], Rotation.from_euler("z", 0.3).as_quat())
     state = State(robot.default_q, np.zeros(9), start, CUBE)
-    opts = EpisodeOptions(duration=14.0, plan=dataclasses.replace(_DETERMINISTIC["plan"], regrasp="always"),
+    opts = EpisodeOptions(duration=8.0, plan=dataclasses.replace(_DETERMINISTIC["plan"], regrasp="always"),
                           count_planning_time=False)
     res = plan_and_execute(state, goal, options=opts, sim=scene)
     texts = [text for _, text in res.events]
@@ -163,7 +168,8 @@ def test_cube_level_4_episode_aligns_in_tilts_and_turns(robot, scene):
     target = resting_orientation(goal.pose.orientation, CUBE)
     assert len(steps) >= 2 and not np.all(down(start.orientation) == down(target))
     res = plan_and_execute(State(robot.default_q, np.zeros(9), start, CUBE), goal,
-                           options=EpisodeOptions(duration=20.0, **_DETERMINISTIC), sim=scene)
+                           options=EpisodeOptions(duration=20.0, stop_at="trajectory done", **_DETERMINISTIC),
+                           sim=scene)
     texts = [text for _, text in res.events]
     to_go = [int(t.split("(")[1].split()[0]) for t in texts if t.startswith("aligning")]
     assert to_go[0] == len(steps) and to_go == sorted(to_go, reverse=True) and len(to_go) >= 2

@@ -1,7 +1,7 @@
 """The package's layers import downward only.
 
-errors and checks -> geometry and workspace bounds -> model -> task rules -> grasp, traj -> planning ->
-control -> command line (and the package's own namespace, which exposes everything).
+errors, checks and clocks -> geometry and workspace bounds -> model -> task rules -> grasp, traj -> planning
+-> control -> evaluation -> command line (and the package's own namespace, which exposes everything).
 """
 
 import ast
@@ -12,14 +12,15 @@ import pytest
 ROOT = pathlib.Path(__file__).resolve().parents[1] / "rrc_opt"
 
 LAYERS = {
-    "errors": 0, "_checks": 0,
+    "errors": 0, "_checks": 0, "clock": 0,
     "geometry": 1, "workspace": 1,
     "model": 2,
     "task": 3,
     "grasp": 4, "traj": 4,
     "planning": 5,
     "control": 6,
-    "cli": 7, "__main__": 7, "__init__": 7,
+    "evaluation": 7,
+    "cli": 8, "__main__": 8, "__init__": 8,
 }
 
 

@@ -13,18 +13,13 @@ from rrc_opt.model.mujoco_scene import (
     quat_xyzw_to_wxyz,
 )
 from rrc_opt.model.objects import CUBE, CUBOID
-from rrc_opt.model.trifinger import TriFinger, package_dir
+from rrc_opt.model.trifinger import package_dir
 
 # Measured: positions agree to ~1e-16 m and gravity torques to ~1e-16 N m (MuJoCo fuses the
 # tip link into the lower link, which combines the inertias exactly); the bounds leave margin
 # for round-off only.
 TIP_TOL = 1e-9  # m
 GRAVITY_TOL = 1e-12  # N m
-
-
-@pytest.fixture(scope="module")
-def robot():
-    return TriFinger.load()
 
 
 @pytest.fixture(scope="module")

@@ -196,7 +196,8 @@ def test_unreachable_goal_fails_within_budget(robot, cube_planner):
     assert not plan.found
     assert plan.status in ("budget_exceeded", "goal_not_reached")
     assert plan.cost > 0.1
-    assert plan.stats.time_total - plan.stats.time_build < 0.3 + 0.2
+    # The budget runs on the work clock: the loop stops at it, to within the last unit of work it started.
+    assert 0.3 <= plan.stats.work_time < 0.3 + 0.01
 
 
 def test_no_grasp_is_a_status(robot, planner):

@@ -37,7 +37,7 @@ from numpy.typing import ArrayLike, NDArray
 from .._checks import as_array, number
 from ..errors import InvalidInputError
 from ..geometry import Pose, rotation_error
-from ..grasp.forces import WrenchDistributor
+from ..grasp.distribution import WrenchDistributor
 from ..grasp.grasp import Grasp
 from ..model.trifinger import TORQUE_LIMIT, TriFinger
 
@@ -92,6 +92,8 @@ class ControlOptions:
         kd_pos: object linear velocity feedback gain [N s/m].
         kp_rot: object orientation feedback gain [N m/rad].
         kd_rot: object angular velocity feedback gain [N m s/rad].
+        force_control: apply the fingertip forces while holding (False: PD tracking of the joint reference
+            alone, the RRC 2020 system's Phase 3 controller).
     """
 
     kp: float = 10.0
@@ -103,8 +105,11 @@ class ControlOptions:
     kd_pos: float = 0.0
     kp_rot: float = 0.0
     kd_rot: float = 0.0
+    force_control: bool = True
 
     def __post_init__(self) -> None:
+        if not isinstance(self.force_control, bool):
+            raise InvalidInputError(f"ControlOptions.force_control must be a bool, got {self.force_control!r}")
         for name in ("kp", "kd", "min_normal_force", "max_tip_force", "kp_pos", "kd_pos", "kp_rot", "kd_rot"):
             number(getattr(self, name), f"ControlOptions.{name}")
         if self.friction is not None:
@@ -232,7 +237,7 @@ class GraspController:
         ddqr = np.zeros(9) if ddq_ref is None else as_array(ddq_ref, (9,), "ddq_ref")
         o = self.options
         tau = self.robot.inverse_dynamics(qm, dqr, ddqr) + o.kp * (qr - qm) + o.kd * (dqr - dqm)
-        if grasp is not None and force_scale > 0.0:
+        if grasp is not None and force_scale > 0.0 and o.force_control:
             if object_pose is None:
                 raise InvalidInputError("object_pose is needed to hold a grasp")
             f = self.tip_forces(grasp, object_pose, object_acceleration, object_velocity, reference)

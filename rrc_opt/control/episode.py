@@ -88,7 +88,11 @@ class EpisodeResult:
         drops: how many times the object was dropped.
         events: ``(simulated time [s], what happened)`` in order.
         wall_time: wall time [s] per part: ``planning``, ``simulation`` (control and physics), ``total``.
+        planning_time: simulated time [s] the robot stood still for planning (the plans' time on their
+            planning clock, :attr:`~rrc_opt.planning.PlanStats.work_time`).
         cost_trace: (m, 2) simulated time [s] and per-step cost, every 10 ms.
+        reach_time: simulated time [s] of the first step whose cost is at most
+            :data:`~rrc_opt.control.runner.REACH_COST` (0.02); None when no step was.
     """
 
     reward: float
@@ -100,6 +104,8 @@ class EpisodeResult:
     events: list[tuple[float, str]] = field(default_factory=list)
     wall_time: dict[str, float] = field(default_factory=dict)
     cost_trace: NDArray[np.float64] = field(default_factory=lambda: np.empty((0, 2)))
+    reach_time: float | None = None
+    planning_time: float = 0.0
 
     @property
     def mean_cost(self) -> float:
@@ -143,7 +149,7 @@ def plan_and_execute(state: State, goal: Goal, *, options: EpisodeOptions | None
     runner = EpisodeRunner(sim, goal, options, planner)
     with contextlib.suppress(EpisodeOver):
         runner.run()
-    runner.log("episode over")
+    runner.log("episode over", final=True)
     pose = sim.object_pose()
     total = time.perf_counter() - t0
     return EpisodeResult(
@@ -156,4 +162,6 @@ def plan_and_execute(state: State, goal: Goal, *, options: EpisodeOptions | None
         events=runner.events,
         wall_time={"planning": runner.t_plan, "simulation": total - runner.t_plan, "total": total},
         cost_trace=np.array(runner.trace).reshape(-1, 2),
+        reach_time=None if runner.reach_step is None else runner.reach_step * runner.dt,
+        planning_time=runner.planning_time,
     )

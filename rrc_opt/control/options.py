@@ -34,7 +34,9 @@ class EpisodeOptions:
         tip_gain: share of the remaining position error corrected per adjustment.
         tip_rotation_gain: share of the remaining orientation error corrected per adjustment (level 4 only).
         tip_max_rotation: largest turn of the tips per adjustment [rad].
-        count_planning_time: hold the robot still for as long as each plan took (wall time).
+        count_planning_time: hold the robot still for as long as each plan took on its planning clock (the
+            plan options' ``clock``: by default the modelled time of its work, so that episodes are
+            deterministic; ``PlanOptions(clock="wall")`` for the measured wall time).
         centre_radius: an object whose centre is farther than this [m] from the arena's centre is
             first moved to the centre of the floor and released (move-to-centre; None: never).
         align_tolerance: at level 4, an object whose RRC cost against the goal's resting orientation at

@@ -24,12 +24,15 @@ from ..traj.trajectory import Trajectory
 from .controller import GraspController, ObjectReference
 from .options import EpisodeOptions
 
-__all__ = ["EpisodeRunner", "EpisodeOver", "orientation_correction"]
+__all__ = ["EpisodeRunner", "EpisodeOver", "orientation_correction", "REACH_COST"]
 
 logger = logging.getLogger("rrc_opt.control.episode")
 logger.addHandler(logging.NullHandler())
 
 Array = NDArray[np.float64]
+
+REACH_COST = 0.02
+"""Per-step RRC cost at or below which the object counts as at its goal (about 4 mm at levels 1-3)."""
 
 
 def orientation_correction(pose: Pose, goal: Goal) -> Array:
@@ -90,19 +93,22 @@ class EpisodeRunner:
         self.steps = 0
         self.pose = sim.object_pose()  # the object's pose after the last step
         self.total_cost = 0.0
+        self.reach_step: int | None = None  # the first step whose cost is at most REACH_COST
         self.trace: list[tuple[float, float]] = []
         self.events: list[tuple[float, str]] = []
         self.plans: list[Plan] = []
         self.drops = 0
         self.preliminary = 0  # move-to-centre and align plans made
         self.set_down = False  # the object was set down for a regrasp (and not dropped since)
-        self.t_plan = 0.0
+        self.t_plan = 0.0  # planning wall time [s]
+        self.planning_time = 0.0  # simulated time [s] charged for planning
 
     # -------------------------------------------------------------- stepping
-    def log(self, text: str) -> None:
+    def log(self, text: str, final: bool = False) -> None:
+        """Record an event; raise :class:`EpisodeOver` at the stop event (unless ``final``)."""
         self.events.append((self.steps * self.dt, text))
         logger.info("t=%.3f s: %s", self.steps * self.dt, text)
-        if self.o.stop_at is not None and text.startswith(self.o.stop_at):
+        if not final and self.o.stop_at is not None and text.startswith(self.o.stop_at):
             raise EpisodeOver
 
     def object_velocity(self) -> Array:
@@ -126,6 +132,8 @@ class EpisodeRunner:
         self.pose = pose = sim.object_pose()
         c = self.cost(pose.position, pose.orientation)
         self.total_cost += c
+        if self.reach_step is None and c <= REACH_COST:
+            self.reach_step = self.steps
         if self.steps % 10 == 0:
             self.trace.append((self.steps * self.dt, c))
         return pose
@@ -163,9 +171,10 @@ class EpisodeRunner:
         self.t_plan += dt
         self.plans.append(plan)
         self.log(f"plan {k + 1}: {plan.status} by {plan.produced_by or '-'}, cost {plan.cost:.4f}, "
-                 f"{1e3 * plan.stats.time_total:.0f} ms")
-        if self.o.count_planning_time:
-            self.hold(self.sim.joint_positions().copy(), dt)
+                 f"{1e3 * plan.stats.work_time:.0f} ms")
+        if self.o.count_planning_time and plan.stats.work_time > 0.0:
+            self.planning_time += plan.stats.work_time
+            self.hold(self.sim.joint_positions().copy(), plan.stats.work_time)
         return plan
 
     def approach(self, ex: _Executable) -> None:

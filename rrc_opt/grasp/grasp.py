@@ -12,9 +12,11 @@ the contact: the sphere touches the face.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from .._checks import as_array, positive
 from ..errors import InvalidInputError
@@ -22,6 +24,10 @@ from ..geometry import Pose, quat_to_matrix, rotation_error
 from ..model.objects import ObjectSpec, get_object
 
 __all__ = ["Grasp", "contacts_from_fingertips", "pinch_turn_check", "pinch_turn_ok", "MAX_PINCH_SPIN"]
+
+Array = NDArray[np.float64]
+PinchTurnCheck = Callable[[ArrayLike, ArrayLike], bool]
+"""``ok(q0, q1)``: whether a grasp can turn the object from orientation ``q0`` to ``q1`` (quaternions (4,))."""
 
 MAX_PINCH_SPIN = 0.1
 """Largest cosine between a two-finger grasp's contact line and the axis it turns the object about (the turn
@@ -44,17 +50,17 @@ class Grasp:
         source: where the contacts came from ("heuristic", "random", "fingertips").
     """
 
-    points: np.ndarray
-    normals: np.ndarray
-    active: np.ndarray
+    points: Array
+    normals: Array
+    active: NDArray[np.bool_]
     obj: ObjectSpec
     tip_radius: float = 0.01
-    q: np.ndarray | None = None
+    q: Array | None = None
     score: float = 0.0
     source: str = ""
     margin: float = field(default=0.0)
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         pts = as_array(self.points, (3, 3), "points").copy()
         nrm = as_array(self.normals, (3, 3), "normals").copy()
         act = np.asarray(self.active, dtype=bool).copy()
@@ -80,56 +86,63 @@ class Grasp:
 
     @property
     def n_active(self) -> int:
+        """Number of active fingers (1-3)."""
         return int(self.active.sum())
 
     @property
-    def fingers(self) -> np.ndarray:
+    def fingers(self) -> NDArray[np.intp]:
         """Indices (0-2) of the active fingers."""
         return np.flatnonzero(self.active)
 
-    def tip_targets(self, pose: Pose) -> np.ndarray:
+    def tip_targets(self, pose: Pose) -> Array:
         """(3, 3) world positions [m] of the fingertip centres for the object at ``pose``.
 
         Rows of inactive fingers are the contact rows mapped too (unused).
         """
         local = self.points - self.normals * self.tip_radius
-        return local @ pose.rotation.T + pose.position
+        out: Array = local @ pose.rotation.T + pose.position
+        return out
 
-    def contact_points_world(self, pose: Pose) -> np.ndarray:
+    def contact_points_world(self, pose: Pose) -> Array:
         """(3, 3) contact points in the world frame [m]."""
-        return self.points @ pose.rotation.T + pose.position
+        out: Array = self.points @ pose.rotation.T + pose.position
+        return out
 
-    def normals_world(self, pose: Pose) -> np.ndarray:
+    def normals_world(self, pose: Pose) -> Array:
         """(3, 3) inward normals in the world frame."""
-        return self.normals @ pose.rotation.T
+        out: Array = self.normals @ pose.rotation.T
+        return out
 
-    def with_q(self, q) -> Grasp:
-        """A copy realised by joint configuration ``q`` (9,)."""
-        return Grasp(self.points, self.normals, self.active, self.obj, self.tip_radius, q, self.score, self.source, self.margin)
+    def with_q(self, q: Array | None) -> Grasp:
+        """A copy realised by joint configuration ``q`` (9,) [rad]."""
+        return Grasp(self.points, self.normals, self.active, self.obj, self.tip_radius, q, self.score, self.source,
+                     self.margin)
 
-    def __repr__(self):
+    def __repr__(self) -> str:
         return (
             f"Grasp(fingers={self.fingers.tolist()}, source={self.source!r}, score={self.score:.4g}, "
             f"points={np.round(self.points[self.active], 4).tolist()})"
         )
 
 
-def contacts_from_fingertips(tips_world, pose: Pose, obj, tip_radius: float, active=None) -> Grasp:
+def contacts_from_fingertips(
+    tips_world: ArrayLike, pose: Pose, obj: ObjectSpec | str, tip_radius: float, active: ArrayLike | None = None
+) -> Grasp:
     """The grasp made by fingertip centres ``tips_world`` (3, 3) [m] on the object at ``pose``.
 
     Each tip centre is projected on the nearest face of the object (as the RRC
     2020 system does); the contact is the projected point, the normal the
     face's inward normal.
     """
-    obj = get_object(obj)
+    spec = get_object(obj)
     tips = as_array(tips_world, (3, 3), "tips_world")
     local = (tips - pose.position) @ pose.rotation
-    proj, outward = obj.project_to_surface(local)
+    proj, outward = spec.project_to_surface(local)
     act = np.ones(3, bool) if active is None else np.asarray(active, dtype=bool)
-    return Grasp(proj, -outward, act, obj, tip_radius, source="fingertips")
+    return Grasp(proj, -outward, act, spec, tip_radius, source="fingertips")
 
 
-def pinch_turn_ok(line, q0, q1, max_spin: float = MAX_PINCH_SPIN) -> bool:
+def pinch_turn_ok(line: ArrayLike, q0: ArrayLike, q1: ArrayLike, max_spin: float = MAX_PINCH_SPIN) -> bool:
     """Whether the rotation from orientation ``q0`` to ``q1`` (quaternions (4,), x, y, z, w) turns about an axis
     within ``max_spin`` (cosine) of perpendicular to ``line`` (3,), a unit direction in the object frame, taken
     with the object at ``q0``. (Along a slerp the axis is fixed in the world and in the object alike, so the test
@@ -142,7 +155,7 @@ def pinch_turn_ok(line, q0, q1, max_spin: float = MAX_PINCH_SPIN) -> bool:
     return abs(float(r @ d)) <= max_spin * s
 
 
-def pinch_turn_check(grasp: Grasp, max_spin: float = MAX_PINCH_SPIN):
+def pinch_turn_check(grasp: Grasp, max_spin: float = MAX_PINCH_SPIN) -> PinchTurnCheck | None:
     """For a two-finger grasp, ``ok(q0, q1) -> bool`` (:func:`pinch_turn_ok` about its contact line): two point
     contacts exert no torque about the line through them, so they cannot turn the object about it. None for
     other grasps."""

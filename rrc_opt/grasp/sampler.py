@@ -6,7 +6,7 @@ drawn from a pool of random contacts, each finger's from those it reaches at
 the start pose (and the goal pose, when given), and, when the grasp must also
 hold at a goal pose, (d) contacts on the axis of the rotation from the start to
 the goal and on the line that is horizontal at both poses
-(:func:`axis_contacts`), tried first. Every
+(:func:`~rrc_opt.grasp.contact_sets.axis_contacts`), tried first. Every
 assignment of fingers to contacts is considered; each is realised by
 closed-form IK seeded from the current configuration, then ranked by its score
 
@@ -18,6 +18,12 @@ with the object (tips excepted), the floor (tips may touch it, not go under it),
 the arena wall or another finger, force closure for full grasps, and, when
 ``max_hold_force`` is set, fingertip forces of at most that much that hold the
 object against gravity at the start (and the goal) pose.
+
+The contact sets themselves are built in :mod:`rrc_opt.grasp.contact_sets`. This
+module is one class with its options: the sources of random sets and the batch
+loop share the robot, the collision model and the options, and the loop batches
+the IK of every contact for every finger once per batch, which is why it runs
+past 400 lines.
 """
 
 from __future__ import annotations
@@ -25,28 +31,37 @@ from __future__ import annotations
 import itertools
 import logging
 import math
-import time
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
+from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
 from .._checks import as_rng
+from ..clock import Clock, WallClock
 from ..errors import InvalidInputError
 from ..geometry import Pose
-from ..model.collision import CollisionModel
-from ..model.objects import get_object
+from ..model.collision import AllowedPairs, CollisionModel
+from ..model.objects import ObjectSpec, get_object
 from ..model.trifinger import FINGER_NAMES, TriFinger
 from ..workspace import START_SINK_TOLERANCE, workspace_violation
-from .forces import WrenchDistributor, is_force_closure
+from .closure import is_force_closure
+from .contact_sets import ContactSet, axis_contacts, heuristic_contacts, pinch_holds
+from .distribution import WrenchDistributor
 from .grasp import MAX_PINCH_SPIN, Grasp, pinch_turn_ok
 
 __all__ = ["GraspSampler", "GraspOptions", "heuristic_contacts", "axis_contacts", "pinch_holds"]
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
+
+Array = NDArray[np.float64]
+Pool = tuple[Array, Array, NDArray[np.bool_], NDArray[np.bool_]]
+"""A pool of contacts (:meth:`GraspSampler._reachable_pool`): points, outward normals, reached, pinch."""
+Candidate = tuple[float, int, tuple[int, ...], tuple[bool, ...], Array]
+"""(score, contact set index, contact held by each finger, active fingers, joint configuration (9,))."""
 
 _PERMS = list(itertools.permutations(range(3)))
 _G = 9.81
@@ -99,7 +114,7 @@ class GraspOptions:
     max_batches: int = 50
     n_pool: int = 128
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for name in ("n_random", "n_pool"):
             v = getattr(self, name)
             if isinstance(v, bool) or int(v) != v or v < 0:
@@ -108,8 +123,10 @@ class GraspOptions:
             v = getattr(self, name)
             if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise InvalidInputError(f"{name} must be None or finite and >= 0 m, got {v!r}")
-        v = self.max_hold_force
-        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0)):
+        cap = self.max_hold_force
+        if cap is not None and (
+            isinstance(cap, bool) or not isinstance(cap, (int, float)) or not (math.isfinite(cap) and cap > 0)
+        ):
             raise InvalidInputError(f"max_hold_force must be None or finite and > 0 N, got {self.max_hold_force!r}")
         for name in ("partial_penalty", "floor_tolerance", "hold_normal_force"):
             v = getattr(self, name)
@@ -119,100 +136,6 @@ class GraspOptions:
             raise InvalidInputError(f"budget must be finite and > 0 s, got {self.budget!r}")
         if int(self.max_batches) != self.max_batches or self.max_batches < 0:
             raise InvalidInputError(f"max_batches must be an integer >= 0, got {self.max_batches!r}")
-
-
-def heuristic_contacts(obj) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Predefined contact sets [(points (3, 3), inward normals (3, 3))] in the object frame.
-
-    Cube (all faces alike): two opposite face centres plus the centre of a third
-    face, for each of the 3 opposite pairs and 4 third faces (12 sets).
-    Elongated box (the cuboid): one contact at the centre of a long face and two
-    on the opposite face, offset along the long axis by 0.3 x its length, for
-    each of the four long faces (4 sets).
-    """
-    obj = get_object(obj)
-    h = obj.half_size
-    N = obj.face_normals  # outward, order +x, -x, +y, -y, +z, -z
-    sets = []
-    long_axis = int(np.argmax(obj.size))
-    elongated = obj.size[long_axis] > 1.5 * np.sort(obj.size)[1]
-    if not elongated:
-        for axis in range(3):
-            pair = (2 * axis, 2 * axis + 1)
-            for third in range(6):
-                if third in pair:
-                    continue
-                faces = [pair[0], pair[1], third]
-                pts = np.array([N[f] * h for f in faces])
-                sets.append((pts, -N[faces]))
-    else:
-        offset = 0.3 * obj.size[long_axis]
-        e = np.eye(3)[long_axis]
-        for f in range(6):
-            if f // 2 == long_axis:
-                continue
-            opp = f + 1 if f % 2 == 0 else f - 1
-            pts = np.array([N[f] * h, N[opp] * h + offset * e, N[opp] * h - offset * e])
-            sets.append((pts, -N[[f, opp, opp]]))
-    return sets
-
-
-def axis_contacts(obj, axis, margin: float, friction: float | None = None) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Contact sets for turning the object about ``axis`` (3,) (object frame, through its centre).
-
-    Two contacts on the line through the centre along the axis, where it leaves
-    the box through a pair of opposite faces (the object turns about the line
-    through them, like a knob). Where the line meets a face outside the friction
-    cone (angle to the normal above atan(``friction``), default the object's),
-    it is tilted towards the face normal to 0.9 x the cone's half-angle, so that
-    the two tips can pinch the object; the points are kept ``margin`` [m] inside
-    the face edges. The third contact is the centre of each face that the line
-    does not leave through (up to four sets). Empty for a zero axis.
-    """
-    obj = get_object(obj)
-    h = obj.half_size
-    u = np.asarray(axis, dtype=float)
-    n = float(np.linalg.norm(u))
-    if n < 1e-9:
-        return []
-    u = u / n
-    ax = int(np.argmax(np.abs(u) / h))
-    mu = obj.friction if friction is None else float(friction)
-    tangential = u.copy()
-    tangential[ax] = 0.0
-    t_norm = float(np.linalg.norm(tangential)) / abs(u[ax])  # tan of the angle to the face normal
-    if t_norm > 0.9 * mu:
-        u = u * (0.9 * mu / t_norm)
-        u[ax] = np.sign(u[ax])
-    pt = u * (h[ax] / abs(u[ax]))
-    lim = np.maximum(h - margin, 0.0)
-    pt = np.clip(pt, -lim, lim)
-    pt[ax] = np.sign(u[ax]) * h[ax]
-    N = obj.face_normals
-    f_pos = 2 * ax + (0 if u[ax] > 0 else 1)
-    f_neg = 2 * ax + (1 if u[ax] > 0 else 0)
-    sets = []
-    for third in range(6):
-        if third in (f_pos, f_neg):
-            continue
-        pts = np.array([pt, -pt, N[third] * h])
-        sets.append((pts, -N[[f_pos, f_neg, third]]))
-    return sets
-
-
-def pinch_holds(p_a, n_a, p_b, n_b, friction: float, max_offset: float = math.inf) -> bool:
-    """Whether two point contacts (points (3,), inward normals (3,), object frame) can pinch the object:
-    the line between them lies inside both friction cones (half-angle atan(``friction``)) and passes
-    within ``max_offset`` [m] of the object's centre (two point contacts cannot resist a torque about
-    their line, so gravity turns the object about a line that misses its centre of mass)."""
-    d = np.subtract(p_b, p_a)
-    L = float(np.linalg.norm(d))
-    if L < 1e-12:
-        return False
-    c = 1.0 / math.sqrt(1.0 + friction * friction)  # cos of the cone's half-angle
-    if not (d @ n_a >= c * L and -(d @ n_b) >= c * L):
-        return False
-    return float(np.linalg.norm(np.cross(np.asarray(p_a, float), d))) / L <= max_offset
 
 
 class GraspSampler:
@@ -225,12 +148,19 @@ class GraspSampler:
         collision: a :class:`CollisionModel` for ``obj`` (built when None).
     """
 
-    def __init__(self, robot: TriFinger, obj="cube", options: GraspOptions | None = None, collision=None):
+    def __init__(
+        self,
+        robot: TriFinger,
+        obj: ObjectSpec | str = "cube",
+        options: GraspOptions | None = None,
+        collision: CollisionModel | None = None,
+    ) -> None:
         self.robot = robot
         self.obj = get_object(obj)
-        self.options = options or GraspOptions()
-        if not isinstance(self.options, GraspOptions):
-            raise InvalidInputError(f"options must be GraspOptions, got {type(self.options).__name__}")
+        opts: object = options or GraspOptions()
+        if not isinstance(opts, GraspOptions):
+            raise InvalidInputError(f"options must be GraspOptions, got {type(opts).__name__}")
+        self.options = opts
         self.collision = collision or CollisionModel(robot, self.obj)
         if self.collision.obj != self.obj:
             raise InvalidInputError(f"collision model is for {self.collision.obj.name}, not {self.obj.name}")
@@ -245,11 +175,11 @@ class GraspSampler:
         pin.forwardKinematics(robot.model, d, robot.default_q)
         self._finger_from = np.array([d.oMi[robot.model.getJointId(f"finger_middle_to_lower_joint_{n}")].translation
                                       for n in FINGER_NAMES])
-        self._allowed = {}
+        self._allowed: dict[tuple[bool, ...], AllowedPairs] = {}
         self._distributor = WrenchDistributor(3, mu=self.obj.friction, min_normal_force=self.options.hold_normal_force)
 
     # --------------------------------------------------------------- checks
-    def allowed_pairs(self, active) -> frozenset:
+    def allowed_pairs(self, active: Iterable[bool | np.bool_]) -> AllowedPairs:
         """Collision pairs allowed for a grasp with ``active`` fingers: their tips on the object and floor."""
         key = tuple(bool(a) for a in active)
         out = self._allowed.get(key)
@@ -268,6 +198,11 @@ class GraspSampler:
                                       active=grasp.active)
         return float(np.max(np.linalg.norm(res.forces, axis=1))) if res.found else math.inf
 
+    def reset(self) -> None:
+        """Forget the warm starts of the sampler's force problems, so that what it finds next does not depend
+        on what it solved before (a plan then depends only on its inputs and seed)."""
+        self._distributor.reset()
+
     def check_pose(self, pose: Pose) -> None:
         """Raise :class:`InvalidInputError` unless the object at ``pose`` is in the workspace
         (:func:`~rrc_opt.workspace.workspace_violation`; its lowest corner may sink
@@ -278,7 +213,7 @@ class GraspSampler:
         if violation:
             raise InvalidInputError(f"object pose {pose!r} is outside the workspace: {violation}")
 
-    def realise(self, grasp: Grasp, pose: Pose, seed) -> np.ndarray | None:
+    def realise(self, grasp: Grasp, pose: Pose, seed: ArrayLike) -> Array | None:
         """Joint configuration (9,) that holds ``grasp`` at ``pose``, or None when infeasible.
 
         Active fingers are solved by IK seeded from ``seed`` (9,); inactive ones
@@ -302,7 +237,13 @@ class GraspSampler:
 
     # -------------------------------------------------------------- sampling
     def sample(
-        self, object_pose: Pose, q_current, rng=0, budget: float | None = None, goal_pose: Pose | None = None
+        self,
+        object_pose: Pose,
+        q_current: ArrayLike,
+        rng: np.random.Generator | int = 0,
+        budget: float | None = None,
+        goal_pose: Pose | None = None,
+        clock: Clock | None = None,
     ) -> Iterator[Grasp]:
         """Yield feasible grasps of the object at ``object_pose``.
 
@@ -313,7 +254,7 @@ class GraspSampler:
         ``n_pool = 0``: facing and uniformly random sets in turn); within each
         batch the grasps are yielded in score order
         (see the module docstring). Stops when ``budget`` seconds (default
-        ``options.budget``, counted from this call) have passed or after
+        ``options.budget``, counted from this call) have passed on ``clock`` or after
         ``options.max_batches`` batches.
 
         Args:
@@ -324,11 +265,19 @@ class GraspSampler:
                 ``goal_pose`` are yielded (IK seeded from the grasp, collision-free
                 there too), and the score adds the joint motion between the two
                 configurations.
+            clock: the clock the budget runs on and the work is charged to (:mod:`rrc_opt.clock`; default:
+                a new wall clock).
         """
-        return itertools.chain.from_iterable(self.batches(object_pose, q_current, rng, budget, goal_pose))
+        return itertools.chain.from_iterable(self.batches(object_pose, q_current, rng, budget, goal_pose, clock))
 
     def batches(
-        self, object_pose: Pose, q_current, rng=0, budget: float | None = None, goal_pose: Pose | None = None
+        self,
+        object_pose: Pose,
+        q_current: ArrayLike,
+        rng: np.random.Generator | int = 0,
+        budget: float | None = None,
+        goal_pose: Pose | None = None,
+        clock: Clock | None = None,
     ) -> Iterator[Iterator[Grasp]]:
         """The grasps of :meth:`sample` (same arguments), batch by batch: yields one iterator per batch
         of contact sets, over that batch's feasible grasps in score order (possibly none). Lets a caller
@@ -338,14 +287,18 @@ class GraspSampler:
         if goal_pose is not None:
             self.check_pose(goal_pose)
         q0 = self.robot.check_q(q_current, "q_current").copy()
-        rng = as_rng(rng)
-        budget = self.options.budget if budget is None else float(budget)
-        if not (math.isfinite(budget) and budget > 0):
-            raise InvalidInputError(f"budget must be finite and > 0 s, got {budget!r}")
-        return self._batches(object_pose, q0, rng, time.perf_counter() + budget, goal_pose)
+        gen = as_rng(rng)
+        seconds = self.options.budget if budget is None else float(budget)
+        if not (math.isfinite(seconds) and seconds > 0):
+            raise InvalidInputError(f"budget must be finite and > 0 s, got {seconds!r}")
+        clk: Clock = WallClock() if clock is None else clock
+        return self._batches(object_pose, q0, gen, clk, clk.now() + seconds, goal_pose)
 
-    def _batches(self, object_pose: Pose, q0, rng, deadline: float, goal_pose: Pose | None):
-        batches = []
+    def _batches(
+        self, object_pose: Pose, q0: Array, rng: np.random.Generator, clock: Clock, deadline: float,
+        goal_pose: Pose | None
+    ) -> Iterator[Iterator[Grasp]]:
+        batches: list[tuple[str, list[ContactSet]]] = []
         if goal_pose is not None:
             # Rotation from the start to the goal, as an axis in the object frame.
             R_rel = object_pose.rotation.T @ goal_pose.rotation
@@ -362,9 +315,9 @@ class GraspSampler:
             batches.append(("heuristic", self._heuristics))
         poses = (object_pose,) if goal_pose is None else (object_pose, goal_pose)
         cycle = ("reachable", "reachable", "facing") if self.options.n_pool > 0 else ("facing", "random")
-        pool = None
+        pool: Pool | None = None
         for b in range(self.options.max_batches + 1):
-            if time.perf_counter() > deadline:
+            if clock.now() > deadline:
                 return
             if b < len(batches):
                 source, sets = batches[b]
@@ -374,14 +327,17 @@ class GraspSampler:
                     sets = self._facing_sets(rng, poses)
                 elif source == "reachable":
                     if pool is None:  # (its own stream: the other sources draw as they would without it)
-                        pool_rng = np.random.Generator(rng.bit_generator.jumped())
+                        # jumped() exists on numpy's bit generators (PCG64, MT19937, Philox), not on the base
+                        # class its stubs describe.
+                        pool_rng = np.random.Generator(rng.bit_generator.jumped())  # type: ignore[attr-defined]
                         pool = self._reachable_pool(pool_rng, poses, q0)
+                        clock.charge("ik_point", 2 * self.options.n_pool * 3 * len(poses))
                     sets = self._reachable_sets(pool_rng, pool)
                 else:
                     sets = self._random_sets(rng)
-            yield self._batch(sets, source, object_pose, q0, deadline, goal_pose)
+            yield self._batch(sets, source, object_pose, q0, clock, deadline, goal_pose)
 
-    def _reachable_pool(self, rng, poses, q0):
+    def _reachable_pool(self, rng: np.random.Generator, poses: Sequence[Pose], q0: Array) -> Pool:
         """``n_pool`` random contact points and their antipodes through the centre (object frame), which
         fingers reach each of them at every pose in ``poses`` (IK within the joint limits, seeded from
         ``q0`` and then from the previous pose's solution; tip above the floor), and whether each point
@@ -411,7 +367,7 @@ class GraspSampler:
             pinch &= np.abs(u @ (r / np.linalg.norm(r))) <= MAX_PINCH_SPIN
         return pts, outward, reached, pinch
 
-    def _reachable_sets(self, rng, pool) -> list:
+    def _reachable_sets(self, rng: np.random.Generator, pool: Pool) -> list[ContactSet]:
         """``n_random`` contact sets from a :meth:`_reachable_pool`, contact ``k`` one that finger ``k``
         reaches. In every other set (and in all when a finger reaches none) two fingers hold a point and
         its antipode (a centred pinch); the third contact is then any pool point when its finger reaches
@@ -424,7 +380,7 @@ class GraspSampler:
                  for a in range(3) for b in range(3) if a != b]
         pairs = [p for p in pairs if len(p[2])]
         full = all(len(c) for c in lists)
-        out = []
+        out: list[ContactSet] = []
         for i in range(self.options.n_random):
             if (i % 2 or not full) and pairs:
                 a, b, both = pairs[int(rng.integers(len(pairs)))]
@@ -441,7 +397,7 @@ class GraspSampler:
                 out.append((pts[idx], -outward[idx]))
         return out
 
-    def _facing_sets(self, rng, poses) -> list:
+    def _facing_sets(self, rng: np.random.Generator, poses: Sequence[Pose]) -> list[ContactSet]:
         """``n_random`` random contact sets, finger ``k``'s contact on a face that faces the finger at
         every pose in ``poses`` (faces drawn with probability growing with the smallest cosine between
         the face's outward normal and the direction from the object to the finger); in every other set
@@ -454,7 +410,7 @@ class GraspSampler:
             score = np.minimum(score, to_finger @ normals.T)
         weight = np.maximum(score, 0.0) ** 2 + 1e-3
         weight /= weight.sum(axis=1, keepdims=True)
-        out = []
+        out: list[ContactSet] = []
         for i in range(self.options.n_random):
             faces = [rng.choice(6, p=weight[k]) for k in range(3)]
             pts, outward, _ = self.obj.sample_on_faces(faces, rng, self.edge_margin)
@@ -463,15 +419,25 @@ class GraspSampler:
             out.append((pts, -outward))
         return out
 
-    def _random_sets(self, rng) -> list:
-        out = []
+    def _random_sets(self, rng: np.random.Generator) -> list[ContactSet]:
+        """``n_random`` contact sets drawn uniformly over the faces (:meth:`ObjectSpec.sample_surface`)."""
+        out: list[ContactSet] = []
         for _ in range(self.options.n_random):
             pts, outward, _ = self.obj.sample_surface(3, rng, self.edge_margin)
             out.append((pts, -outward))
         return out
 
-    def _batch(self, sets, source, pose, q0, deadline, goal_pose=None) -> Iterator[Grasp]:
-        if time.perf_counter() > deadline:  # (a batch is computed when it is first iterated)
+    def _batch(
+        self,
+        sets: Sequence[ContactSet],
+        source: str,
+        pose: Pose,
+        q0: Array,
+        clock: Clock,
+        deadline: float,
+        goal_pose: Pose | None = None,
+    ) -> Iterator[Grasp]:
+        if clock.now() > deadline:  # (a batch is computed when it is first iterated)
             return
         opts = self.options
         R, p = pose.rotation, pose.position
@@ -492,8 +458,8 @@ class GraspSampler:
                 okk = okk & okg
             sol[:, :, k] = qk.reshape(S, 3, 3)
             ok[:, :, k] = okk.reshape(S, 3)
-        pinch = {}
-        cands = []
+        pinch: dict[tuple[int, int, int], bool] = {}
+        cands: list[Candidate] = []
         for s in range(S):
             pts, inward = PTS[s], NRM[s]
             for perm in _PERMS:  # perm[k] = contact held by finger k
@@ -529,11 +495,13 @@ class GraspSampler:
                             score += float(np.sqrt(sum(np.sum((gsol[s, perm[k], k] - qs[k]) ** 2) for k in keep)))
                         cands.append((score, s, perm, active, q))
         cands.sort(key=lambda c: c[0])
-        closure = {}
+        clock.charge("ik_point", S * 9 * (1 if goal_pose is None else 2))
+        clock.charge("candidate", len(cands))
+        closure: dict[int, bool] = {}
         zmin = self.tip_radius - opts.floor_tolerance
-        seen = set()
+        seen: set[tuple[int, tuple[int, ...], tuple[bool, ...]]] = set()
         for score, s, perm, active, q in cands:
-            if time.perf_counter() > deadline:
+            if clock.now() > deadline:
                 return
             pts, inward = sets[s]
             act = np.array(active)
@@ -549,14 +517,21 @@ class GraspSampler:
             if all(active) and opts.require_force_closure:
                 if s not in closure:
                     closure[s] = is_force_closure(pts, inward, self.obj.friction)
+                    clock.charge("closure")
                 if not closure[s]:
                     continue
+            clock.charge("collision")
             if self.collision.in_collision(q, pose, allowed=self.allowed_pairs(act)):
                 continue
             grasp = Grasp(points, normals, act, self.obj, self.tip_radius, q, score, source)
-            if goal_pose is not None and self.realise(grasp, goal_pose, q) is None:
-                continue
+            if goal_pose is not None:
+                clock.charge("pose_check")
+                if self.realise(grasp, goal_pose, q) is None:
+                    continue
             cap = opts.max_hold_force
-            if cap is not None and any(self.hold_force(grasp, p) > cap for p in (pose, goal_pose) if p is not None):
-                continue
+            if cap is not None:
+                at_poses = [at for at in (pose, goal_pose) if at is not None]
+                clock.charge("hold_force", len(at_poses))
+                if any(self.hold_force(grasp, at) > cap for at in at_poses):
+                    continue
             yield grasp

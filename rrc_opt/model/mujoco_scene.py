@@ -20,7 +20,7 @@ builder adds to the URDF import:
   :data:`WALL_SEGMENTS` static boxes whose inner faces form a regular polygon
   of apothem :data:`WALL_RADIUS`, :data:`WALL_HEIGHT` high: the wall's lowest
   tier, the one the object meets on the floor. The real wall widens above
-  0.04 m (see :class:`~rrc_opt.model.collision.WallProfile`); above the ring
+  0.04 m (see :class:`~rrc_opt.model.wall.WallProfile`); above the ring
   nothing stops a fingertip;
 - contact solver options: elliptic friction cones, ``impratio`` = :data:`IMPRATIO`;
 - a site at each fingertip (``tip_0/_120/_240``). MuJoCo fuses the fixed tip
@@ -37,8 +37,9 @@ import logging
 import pathlib
 import re
 
-import mujoco
+import mujoco  # type: ignore[import-untyped]  # the MuJoCo bindings ship no type information
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from .._checks import as_array, positive
 from ..errors import InvalidInputError, ModelError
@@ -63,6 +64,8 @@ __all__ = [
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
 
+Array = NDArray[np.float64]
+
 JOINT_NAMES = tuple(
     f"finger_{part}_joint_{n}" for n in FINGER_NAMES for part in ("base_to_upper", "upper_to_middle", "middle_to_lower")
 )
@@ -83,16 +86,16 @@ _URI = re.compile(r'filename="package://robot_properties_fingers/([^"]+)"')
 
 
 # ------------------------------------------------------------------ quaternions
-def quat_xyzw_to_wxyz(q) -> np.ndarray:
+def quat_xyzw_to_wxyz(q: ArrayLike) -> Array:
     """(4,) quaternion (x, y, z, w) -> MuJoCo's (w, x, y, z)."""
-    q = as_array(q, (4,), "q")
-    return np.array([q[3], q[0], q[1], q[2]])
+    v = as_array(q, (4,), "q")
+    return np.array([v[3], v[0], v[1], v[2]])
 
 
-def quat_wxyz_to_xyzw(q) -> np.ndarray:
+def quat_wxyz_to_xyzw(q: ArrayLike) -> Array:
     """(4,) MuJoCo quaternion (w, x, y, z) -> the project's (x, y, z, w)."""
-    q = as_array(q, (4,), "q")
-    return np.array([q[1], q[2], q[3], q[0]])
+    v = as_array(q, (4,), "q")
+    return np.array([v[1], v[2], v[3], v[0]])
 
 
 # ------------------------------------------------------------------ building
@@ -111,7 +114,7 @@ def _mesh_files(urdf_text: str, root: pathlib.Path) -> dict[str, pathlib.Path]:
 
 
 def build_scene(
-    obj="cube",
+    obj: ObjectSpec | str = "cube",
     *,
     timestep: float = 0.001,
     joint_damping: float = DEFAULT_JOINT_DAMPING,
@@ -130,12 +133,12 @@ def build_scene(
         a :class:`MujocoScene`, reset to the default joint configuration with
         the object resting at the arena centre.
     """
-    obj = get_object(obj)
+    spec_obj = get_object(obj)
     timestep = positive(timestep, "timestep")
     joint_damping = float(as_array(joint_damping, (), "joint_damping"))
     if joint_damping < 0:
         raise InvalidInputError(f"joint_damping must be >= 0 [N m s/rad], got {joint_damping}")
-    mu = obj.friction if friction is None else positive(friction, "friction")
+    mu = spec_obj.friction if friction is None else positive(friction, "friction")
 
     root = package_dir()
     text = urdf_path().read_text(encoding="utf-8")
@@ -191,15 +194,15 @@ def build_scene(
             group=3, rgba=[0.3, 0.3, 0.8, 0.3],
         )
 
-    body = world.add_body(name="object", pos=[0, 0, obj.min_height])
+    body = world.add_body(name="object", pos=[0, 0, spec_obj.min_height])
     body.add_freejoint(name="object_joint")
     body.explicitinertial = True
     body.ipos = [0.0, 0.0, 0.0]  # centre of mass at the box centre (it is not zero unless set)
     body.iquat = [1.0, 0.0, 0.0, 0.0]
-    body.mass = obj.mass
-    body.inertia = np.diag(obj.inertia).tolist()
+    body.mass = spec_obj.mass
+    body.inertia = np.diag(spec_obj.inertia).tolist()
     body.add_geom(
-        name="object", type=mujoco.mjtGeom.mjGEOM_BOX, size=obj.half_size.tolist(),
+        name="object", type=mujoco.mjtGeom.mjGEOM_BOX, size=spec_obj.half_size.tolist(),
         friction=[mu, 0.005, 0.0001], priority=1, rgba=[0.8, 0.2, 0.2, 1],
     )
 
@@ -207,7 +210,7 @@ def build_scene(
         model = spec.compile()
     except ValueError as exc:  # MuJoCo reports compile errors as ValueError
         raise ModelError(f"MuJoCo could not compile the scene: {exc}") from exc
-    scene = MujocoScene(model, obj)
+    scene = MujocoScene(model, spec_obj)
     scene.reset(robot.default_q)
     logger.debug("built MuJoCo scene:\n%s", scene.summary())
     return scene
@@ -230,7 +233,7 @@ class MujocoScene:
         torque_limit: (9,) [N m].
     """
 
-    def __init__(self, model: mujoco.MjModel, obj: ObjectSpec):
+    def __init__(self, model: mujoco.MjModel, obj: ObjectSpec) -> None:
         self.model = model
         self.data = mujoco.MjData(model)
         self._scratch = mujoco.MjData(model)  # zero-velocity copy for gravity torques
@@ -248,7 +251,7 @@ class MujocoScene:
             arr.setflags(write=False)
 
     # ------------------------------------------------------------- state
-    def reset(self, q, dq=None, object_pose: Pose | None = None) -> None:
+    def reset(self, q: ArrayLike, dq: ArrayLike | None = None, object_pose: Pose | None = None) -> None:
         """Reset time, controls and state, then ``mj_forward``.
 
         Args:
@@ -257,26 +260,26 @@ class MujocoScene:
             object_pose: the object's pose (default: resting at the arena centre,
                 z = ``obj.min_height``, identity orientation); the object starts at rest.
         """
-        q = as_array(q, (9,), "q")
-        dq = np.zeros(9) if dq is None else as_array(dq, (9,), "dq")
+        qa = as_array(q, (9,), "q")
+        dqa = np.zeros(9) if dq is None else as_array(dq, (9,), "dq")
         if object_pose is None:
             object_pose = Pose([0.0, 0.0, self.obj.min_height])
         elif not isinstance(object_pose, Pose):
             raise InvalidInputError(f"object_pose must be a Pose, got {type(object_pose).__name__}")
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
-        d.qpos[self.qpos_adr] = q
-        d.qvel[self.qvel_adr] = dq
+        d.qpos[self.qpos_adr] = qa
+        d.qvel[self.qvel_adr] = dqa
         a = self._obj_qadr
         d.qpos[a : a + 3] = object_pose.position
         d.qpos[a + 3 : a + 7] = quat_xyzw_to_wxyz(object_pose.orientation)
         mujoco.mj_forward(m, d)
 
-    def set_torques(self, tau) -> np.ndarray:
+    def set_torques(self, tau: ArrayLike) -> Array:
         """Set the joint torques (9,) [N m]; clipped to ±0.396 N m. Returns the applied torques."""
-        tau = np.clip(as_array(tau, (9,), "tau"), -self.torque_limit, self.torque_limit)
-        self.data.ctrl[self.actuator_ids] = tau
-        return tau
+        applied = np.clip(as_array(tau, (9,), "tau"), -self.torque_limit, self.torque_limit)
+        self.data.ctrl[self.actuator_ids] = applied
+        return applied
 
     def step(self, n: int = 1) -> None:
         """Advance ``n`` steps of ``model.opt.timestep`` seconds, holding the current torques."""
@@ -290,13 +293,15 @@ class MujocoScene:
         """Simulated time [s] since the last reset."""
         return float(self.data.time)
 
-    def joint_positions(self) -> np.ndarray:
-        """(9,) joint positions [rad]."""
-        return self.data.qpos[self.qpos_adr]
+    def joint_positions(self) -> Array:
+        """(9,) joint positions [rad] (a copy)."""
+        q: Array = self.data.qpos[self.qpos_adr]
+        return q
 
-    def joint_velocities(self) -> np.ndarray:
-        """(9,) joint velocities [rad/s]."""
-        return self.data.qvel[self.qvel_adr]
+    def joint_velocities(self) -> Array:
+        """(9,) joint velocities [rad/s] (a copy)."""
+        dq: Array = self.data.qvel[self.qvel_adr]
+        return dq
 
     def object_pose(self) -> Pose:
         """Pose of the object's centre in the world frame (orientation (x, y, z, w))."""
@@ -304,21 +309,23 @@ class MujocoScene:
         qpos = self.data.qpos
         return Pose(qpos[a : a + 3].copy(), quat_wxyz_to_xyzw(qpos[a + 3 : a + 7]))
 
-    def object_velocity(self) -> np.ndarray:
+    def object_velocity(self) -> Array:
         """(6,) object velocity: linear [m/s] (world frame), angular [rad/s] (object frame, MuJoCo's convention)."""
         a = self._obj_vadr
-        return self.data.qvel[a : a + 6].copy()
+        v: Array = self.data.qvel[a : a + 6].copy()
+        return v
 
-    def fingertip_positions(self) -> np.ndarray:
+    def fingertip_positions(self) -> Array:
         """(3, 3) fingertip site positions [m] (rows: finger 0, 120, 240) at the current ``qpos``.
 
         Runs ``mj_kinematics`` first: after ``mj_step`` MuJoCo's positions
         describe the state at the start of the step, not the integrated one.
         """
         mujoco.mj_kinematics(self.model, self.data)
-        return self.data.site_xpos[self.site_ids].copy()
+        tips: Array = self.data.site_xpos[self.site_ids].copy()
+        return tips
 
-    def gravity_torques(self) -> np.ndarray:
+    def gravity_torques(self) -> Array:
         """(9,) joint torques [N m] that hold the current ``q`` against gravity.
 
         MuJoCo's bias force ``qfrc_bias`` (RNE without acceleration) of the
@@ -332,7 +339,8 @@ class MujocoScene:
         mujoco.mj_comVel(m, s)
         bias = np.empty(m.nv)
         mujoco.mj_rne(m, s, 0, bias)
-        return bias[self.qvel_adr]
+        tau: Array = bias[self.qvel_adr]
+        return tau
 
     def summary(self) -> str:
         """A few lines describing the scene."""
@@ -349,5 +357,5 @@ class MujocoScene:
             ]
         )
 
-    def __repr__(self):
+    def __repr__(self) -> str:
         return f"MujocoScene(obj={self.obj.name!r}, timestep={self.model.opt.timestep})"

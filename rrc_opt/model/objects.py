@@ -9,14 +9,17 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from .._checks import as_array, positive
 from ..errors import InvalidInputError
 
 __all__ = ["ObjectSpec", "CUBE", "CUBOID", "get_object"]
 
+Array = NDArray[np.float64]
+
 # The six faces, in the order +x, -x, +y, -y, +z, -z.
-_FACE_NORMALS = np.array(
+_FACE_NORMALS: Array = np.array(
     [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=float
 )
 
@@ -35,13 +38,13 @@ class ObjectSpec:
     """
 
     name: str
-    size: np.ndarray
+    size: Array
     mass: float
     friction: float = 0.5
     long_axis_cost: bool = False
-    half_size: np.ndarray = field(init=False, repr=False, compare=False)
+    half_size: Array = field(init=False, repr=False, compare=False)
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         size = as_array(self.size, (3,), "size")
         if np.any(size <= 0):
             raise InvalidInputError(f"size must be > 0 on every axis, got {size.tolist()}")
@@ -53,10 +56,10 @@ class ObjectSpec:
         half.setflags(write=False)
         object.__setattr__(self, "half_size", half)
 
-    def __hash__(self):
+    def __hash__(self) -> int:
         return hash((self.name, tuple(self.size), self.mass, self.friction, self.long_axis_cost))
 
-    def __eq__(self, other):
+    def __eq__(self, other: object) -> bool:
         return (
             isinstance(other, ObjectSpec)
             and self.name == other.name
@@ -67,33 +70,39 @@ class ObjectSpec:
         )
 
     @property
-    def inertia(self) -> np.ndarray:
+    def inertia(self) -> Array:
         """(3, 3) rotational inertia about the centre [kg m^2]."""
         x, y, z = self.size
-        return np.diag([y * y + z * z, x * x + z * z, x * x + y * y]) * (self.mass / 12.0)
+        out: Array = np.diag([y * y + z * z, x * x + z * z, x * x + y * y]) * (self.mass / 12.0)
+        return out
 
     @property
-    def face_normals(self) -> np.ndarray:
+    def face_normals(self) -> Array:
         """(6, 3) outward unit normals of the faces +x, -x, +y, -y, +z, -z."""
-        return _FACE_NORMALS.copy()
+        out: Array = _FACE_NORMALS.copy()
+        return out
 
     @property
-    def face_centers(self) -> np.ndarray:
-        """(6, 3) centres of the faces, in the order of :attr:`face_normals`."""
-        return _FACE_NORMALS * self.half_size
+    def face_centers(self) -> Array:
+        """(6, 3) centres of the faces [m], in the order of :attr:`face_normals`."""
+        out: Array = _FACE_NORMALS * self.half_size
+        return out
 
     @property
-    def corners(self) -> np.ndarray:
-        """(8, 3) corner points."""
+    def corners(self) -> Array:
+        """(8, 3) corner points [m]."""
         signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
-        return signs * self.half_size
+        out: Array = signs * self.half_size
+        return out
 
     @property
     def min_height(self) -> float:
         """Lowest centre height when the object rests on its largest face [m]."""
         return float(np.min(self.half_size))
 
-    def sample_surface(self, n: int, rng: np.random.Generator, margin: float = 0.0):
+    def sample_surface(
+        self, n: int, rng: np.random.Generator, margin: float = 0.0
+    ) -> tuple[Array, Array, NDArray[np.intp]]:
         """Sample points uniformly on the faces, at least ``margin`` from every edge.
 
         Args:
@@ -123,28 +132,30 @@ class ObjectSpec:
         faces = rng.choice(6, size=n, p=area / area.sum())
         return self.sample_on_faces(faces, rng, margin)
 
-    def sample_on_faces(self, faces, rng: np.random.Generator, margin: float = 0.0):
+    def sample_on_faces(
+        self, faces: ArrayLike, rng: np.random.Generator, margin: float = 0.0
+    ) -> tuple[Array, Array, NDArray[np.intp]]:
         """One uniform point on each of the given faces (indices (n,) in the order +x, -x, +y, -y, +z, -z),
         at least ``margin`` [m] from the edges (points on a face with no room are at its centre).
 
         Returns:
             (points (n, 3), outward normals (n, 3), face indices (n,)).
         """
-        faces = np.asarray(faces, dtype=int)
-        if faces.ndim != 1 or np.any((faces < 0) | (faces > 5)):
-            raise InvalidInputError(f"faces must be indices 0-5, got {faces!r}")
-        n = len(faces)
+        f = np.asarray(faces, dtype=int)
+        if f.ndim != 1 or np.any((f < 0) | (f > 5)):
+            raise InvalidInputError(f"faces must be indices 0-5, got {f!r}")
+        n = len(f)
         axes = np.argmax(np.abs(_FACE_NORMALS), axis=1)
         tangents = [[a for a in range(3) if a != ax] for ax in axes]
         extents = np.maximum(np.array([[self.size[t] - 2 * margin for t in tang] for tang in tangents]), 0.0)
-        uv = rng.uniform(-0.5, 0.5, size=(n, 2)) * extents[faces]
-        points = _FACE_NORMALS[faces] * self.half_size
+        uv = rng.uniform(-0.5, 0.5, size=(n, 2)) * extents[f]
+        points: Array = _FACE_NORMALS[f] * self.half_size
         for k in range(2):
-            idx = np.array([tangents[f][k] for f in faces], dtype=int)
+            idx = np.array([tangents[i][k] for i in f], dtype=int)
             points[np.arange(n), idx] = uv[:, k]
-        return points, _FACE_NORMALS[faces].copy(), faces
+        return points, _FACE_NORMALS[f].copy(), f
 
-    def project_to_surface(self, points) -> tuple[np.ndarray, np.ndarray]:
+    def project_to_surface(self, points: ArrayLike) -> tuple[Array, Array]:
         """Project object-frame points onto the nearest face.
 
         Args:
@@ -173,7 +184,7 @@ CUBOID = ObjectSpec("cuboid", np.array([0.02, 0.08, 0.02]), 0.016, long_axis_cos
 _OBJECTS = {"cube": CUBE, "cuboid": CUBOID}
 
 
-def get_object(obj) -> ObjectSpec:
+def get_object(obj: ObjectSpec | str) -> ObjectSpec:
     """Return the :class:`ObjectSpec` for ``obj`` (a spec or one of the names ``"cube"``, ``"cuboid"``)."""
     if isinstance(obj, ObjectSpec):
         return obj

@@ -5,6 +5,11 @@ The URDF is ``urdf/pro/trifingerpro.urdf`` of the installed
 120, 240; per finger the upper, middle and lower joint (the URDF's order).
 Fingertip frames are ``finger_tip_link_0/_120/_240``: the centre of the
 fingertip's spherical end.
+
+The closed-form fingertip kinematics and IK are written out twice, vectorised
+over many targets and in plain floats for one target (the planners' and the
+sampler's inner loops, where numpy's per-call overhead would dominate); the two
+forms are kept side by side in this module, which is why it runs past 400 lines.
 """
 
 from __future__ import annotations
@@ -12,15 +17,31 @@ from __future__ import annotations
 import logging
 import math
 import pathlib
+from collections.abc import Iterator
 from functools import lru_cache
 
 import numpy as np
 import pinocchio as pin
+from numpy.typing import ArrayLike, NDArray
 
 from .._checks import as_array
 from ..errors import InvalidInputError, ModelError
 
-__all__ = ["TriFinger", "IKResult", "FINGER_NAMES", "urdf_path", "package_dir"]
+__all__ = [
+    "TriFinger",
+    "IKResult",
+    "FINGER_NAMES",
+    "JOINT_LOWER",
+    "JOINT_UPPER",
+    "VELOCITY_LIMIT",
+    "TORQUE_LIMIT",
+    "DEFAULT_Q",
+    "urdf_path",
+    "package_dir",
+    "wall_mesh_path",
+]
+
+Array = NDArray[np.float64]
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
@@ -40,6 +61,7 @@ DEFAULT_Q = np.tile([0.0, 0.9, -1.7], 3)
 """Default joint configuration [rad]: all fingertips above the floor."""
 
 _LIMIT_TOL = 1e-9
+_JOINT_PARTS = ("base_to_upper", "upper_to_middle", "middle_to_lower")
 
 
 def package_dir() -> pathlib.Path:
@@ -80,15 +102,15 @@ class IKResult:
 
     __slots__ = ("error", "found", "q")
 
-    def __init__(self, q: np.ndarray, found: bool, error: float):
+    def __init__(self, q: Array, found: bool, error: float) -> None:
         self.q = q
         self.found = bool(found)
         self.error = float(error)
 
-    def __repr__(self):
+    def __repr__(self) -> str:
         return f"IKResult(found={self.found}, error={self.error:.3g}, q={np.round(self.q, 4).tolist()})"
 
-    def __iter__(self):  # allows ``q, ok, err = result``
+    def __iter__(self) -> Iterator[Array | bool | float]:  # allows ``q, ok, err = result``
         return iter((self.q, self.found, self.error))
 
 
@@ -99,7 +121,7 @@ class _Chain:
     Scalars are kept as Python floats for the scalar IK.
     """
 
-    def __init__(self, R0: np.ndarray, t0: np.ndarray, p1: np.ndarray, p2: np.ndarray, p3: np.ndarray):
+    def __init__(self, R0: Array, t0: Array, p1: Array, p2: Array, p3: Array) -> None:
         self.R0, self.t0, self.p1, self.p2, self.p3 = R0, t0, p1, p2, p3
         self.a = float(p1[0] + p2[0] + p3[0])
         self.R = tuple(float(v) for v in R0.ravel())
@@ -114,7 +136,7 @@ class _Chain:
 def _read_chains(model: pin.Model, tip_ids: list[int]) -> list[_Chain]:
     chains = []
     for k, name in enumerate(FINGER_NAMES):
-        j1, j2, j3 = (model.getJointId(f"finger_{s}_joint_{name}") for s in ("base_to_upper", "upper_to_middle", "middle_to_lower"))
+        j1, j2, j3 = (model.getJointId(f"finger_{s}_joint_{name}") for s in _JOINT_PARTS)
         kinds = [model.joints[j].shortname() for j in (j1, j2, j3)]
         frame = model.frames[tip_ids[k]]
         ok = (
@@ -141,7 +163,8 @@ def _read_chains(model: pin.Model, tip_ids: list[int]) -> list[_Chain]:
     return chains
 
 
-def _wrap(a):
+def _wrap(a: Array) -> Array:
+    """Angles [rad] wrapped to [-pi, pi)."""
     return (a + np.pi) % (2.0 * np.pi) - np.pi
 
 
@@ -162,10 +185,10 @@ class TriFinger:
     nq = 9
     n_fingers = 3
 
-    def __init__(self, model: pin.Model):
+    def __init__(self, model: pin.Model) -> None:
         self.model = model
         self.data = model.createData()
-        self.tip_frame_ids = [model.getFrameId(f"finger_tip_link_{n}") for n in FINGER_NAMES]
+        self.tip_frame_ids: list[int] = [model.getFrameId(f"finger_tip_link_{n}") for n in FINGER_NAMES]
         if any(i >= model.nframes for i in self.tip_frame_ids) or model.nq != 9:
             raise ModelError("the model lacks the fingertip frames or does not have 9 joints")
         self.lower = JOINT_LOWER.copy()
@@ -185,17 +208,17 @@ class TriFinger:
         return cls(_load_model())
 
     # ------------------------------------------------------------------ checks
-    def check_q(self, q, name: str = "q") -> np.ndarray:
+    def check_q(self, q: ArrayLike, name: str = "q") -> Array:
         """``q`` as a finite (9,) float array; :class:`~rrc_opt.InvalidInputError` naming ``name`` otherwise."""
         return as_array(q, (9,), name)
 
-    def within_limits(self, q, tol: float = _LIMIT_TOL) -> bool:
+    def within_limits(self, q: ArrayLike, tol: float = _LIMIT_TOL) -> bool:
         """True when every joint of ``q`` (9,) lies within its limits (± ``tol`` rad)."""
         q = self.check_q(q)
         return bool(np.all(q >= self.lower - tol) and np.all(q <= self.upper + tol))
 
     # ------------------------------------------------------------- kinematics
-    def fingertip_positions(self, q) -> np.ndarray:
+    def fingertip_positions(self, q: ArrayLike) -> Array:
         """(3, 3) world positions [m] of the fingertips (rows: finger 0, 120, 240) at ``q`` (9,)."""
         q = self.check_q(q)
         m, d = self.model, self.data
@@ -205,12 +228,12 @@ class TriFinger:
             out[k] = pin.updateFramePlacement(m, d, fid).translation
         return out
 
-    def fingertip_positions_batch(self, Q) -> np.ndarray:
+    def fingertip_positions_batch(self, Q: ArrayLike) -> Array:
         """(n, 3, 3) fingertip positions [m] for (n, 9) configurations (vectorised, closed form)."""
-        Q = as_array(Q, (-1, 9), "Q")
-        return np.stack([self._finger_fk_batch(k, Q[:, 3 * k : 3 * k + 3]) for k in range(3)], axis=1)
+        Qa = as_array(Q, (-1, 9), "Q")
+        return np.stack([self._finger_fk_batch(k, Qa[:, 3 * k : 3 * k + 3]) for k in range(3)], axis=1)
 
-    def fingertip_jacobians(self, q) -> np.ndarray:
+    def fingertip_jacobians(self, q: ArrayLike) -> Array:
         """(3, 3, 9) linear Jacobians d(tip position)/dq of the fingertips, world axes.
 
         ``J[k] @ dq`` is the velocity [m/s] of fingertip ``k``.
@@ -223,16 +246,20 @@ class TriFinger:
             J[k] = pin.getFrameJacobian(m, d, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
         return J
 
-    def gravity_torques(self, q) -> np.ndarray:
+    def gravity_torques(self, q: ArrayLike) -> Array:
         """(9,) joint torques [N m] that hold ``q`` (9,) against gravity (Pinocchio RNEA)."""
-        return pin.computeGeneralizedGravity(self.model, self.data, self.check_q(q)).copy()
+        tau: Array = pin.computeGeneralizedGravity(self.model, self.data, self.check_q(q)).copy()
+        return tau
 
-    def inverse_dynamics(self, q, dq, ddq) -> np.ndarray:
-        """(9,) joint torques [N m] for accelerations ``ddq`` at ``(q, dq)`` (RNEA, gravity included)."""
-        return pin.rnea(self.model, self.data, self.check_q(q), self.check_q(dq, "dq"), self.check_q(ddq, "ddq")).copy()
+    def inverse_dynamics(self, q: ArrayLike, dq: ArrayLike, ddq: ArrayLike) -> Array:
+        """(9,) joint torques [N m] for accelerations ``ddq`` [rad/s^2] at ``(q, dq)`` (RNEA, gravity included)."""
+        m, d = self.model, self.data
+        tau: Array = pin.rnea(m, d, self.check_q(q), self.check_q(dq, "dq"), self.check_q(ddq, "ddq")).copy()
+        return tau
 
     # ---------------------------------------------------------------- closed form
-    def _finger_fk_batch(self, k: int, q3: np.ndarray) -> np.ndarray:
+    def _finger_fk_batch(self, k: int, q3: Array) -> Array:
+        """(n, 3) world positions [m] of fingertip ``k`` at the finger's (n, 3) joint positions ``q3``."""
         c = self._chains[k]
         q1, q2, q3_ = q3[:, 0], q3[:, 1], q3[:, 2]
         s2, c2 = np.sin(q2), np.cos(q2)
@@ -242,9 +269,10 @@ class TriFinger:
         x = np.full_like(y, c.a)
         s1, c1 = np.sin(q1), np.cos(q1)
         local = np.stack([c1 * x + s1 * z, y, -s1 * x + c1 * z], axis=1)
-        return local @ c.R0.T + c.t0
+        out: Array = local @ c.R0.T + c.t0
+        return out
 
-    def ik_finger(self, finger: int, target, seed=None, tol: float = 1e-6) -> IKResult:
+    def ik_finger(self, finger: int, target: ArrayLike, seed: ArrayLike | None = None, tol: float = 1e-6) -> IKResult:
         """Joint positions (3,) that put fingertip ``finger`` (0, 1, 2) at ``target`` (3,) [m].
 
         Closed form: all (up to four) solutions are computed, those within the
@@ -253,11 +281,13 @@ class TriFinger:
         limits, ``found`` is False and ``q`` is the nearest clipped candidate.
         """
         finger = self._finger(finger)
-        target = as_array(target, (3,), "target")
-        seed = self._default_seeds[finger] if seed is None else as_array(seed, (3,), "seed")
-        return self.ik_finger_unchecked(finger, target, seed, tol)
+        t = as_array(target, (3,), "target")
+        s = self._default_seeds[finger] if seed is None else as_array(seed, (3,), "seed")
+        return self.ik_finger_unchecked(finger, t, s, tol)
 
-    def ik(self, targets, seed=None, active=None, tol: float = 1e-6) -> IKResult:
+    def ik(
+        self, targets: ArrayLike, seed: ArrayLike | None = None, active: ArrayLike | None = None, tol: float = 1e-6
+    ) -> IKResult:
         """Joint positions (9,) that put the fingertips at ``targets`` (3, 3) [m].
 
         Args:
@@ -267,20 +297,22 @@ class TriFinger:
             active: (3,) booleans, fingers to solve for (default: all).
             tol: position tolerance [m].
         """
-        targets = as_array(targets, (3, 3), "targets")
-        seed = self.default_q.copy() if seed is None else self.check_q(seed, "seed").copy()
-        active = np.ones(3, bool) if active is None else np.asarray(active, dtype=bool)
-        if active.shape != (3,):
-            raise InvalidInputError(f"active must have shape (3,), got {active.shape}")
+        T = as_array(targets, (3, 3), "targets")
+        q = self.default_q.copy() if seed is None else self.check_q(seed, "seed").copy()
+        act = np.ones(3, bool) if active is None else np.asarray(active, dtype=bool)
+        if act.shape != (3,):
+            raise InvalidInputError(f"active must have shape (3,), got {act.shape}")
         ok, err = True, 0.0
-        for k in np.flatnonzero(active):
-            r = self.ik_finger_unchecked(int(k), targets[k], seed[3 * k : 3 * k + 3], tol)
-            seed[3 * k : 3 * k + 3] = r.q
+        for k in np.flatnonzero(act):
+            r = self.ik_finger_unchecked(int(k), T[k], q[3 * k : 3 * k + 3], tol)
+            q[3 * k : 3 * k + 3] = r.q
             ok &= r.found
             err = max(err, r.error)
-        return IKResult(seed, ok, err)
+        return IKResult(q, ok, err)
 
-    def ik_finger_batch(self, finger: int, targets, seeds=None, tol: float = 1e-6):
+    def ik_finger_batch(
+        self, finger: int, targets: ArrayLike, seeds: ArrayLike | None = None, tol: float = 1e-6
+    ) -> tuple[Array, NDArray[np.bool_], Array]:
         """Vectorised :meth:`ik_finger` over (n, 3) targets.
 
         Args:
@@ -294,11 +326,12 @@ class TriFinger:
         finger = self._finger(finger)
         targets = as_array(targets, (-1, 3), "targets")
         n = len(targets)
+        S: Array
         if seeds is None:
-            seeds = np.broadcast_to(self.default_q[3 * finger : 3 * finger + 3], (n, 3))
+            S = np.broadcast_to(self.default_q[3 * finger : 3 * finger + 3], (n, 3))
         else:
-            seeds = np.asarray(seeds, dtype=float)
-            seeds = as_array(np.broadcast_to(seeds, (n, 3)) if seeds.shape == (3,) else seeds, (n, 3), "seeds")
+            S = np.asarray(seeds, dtype=float)
+            S = as_array(np.broadcast_to(S, (n, 3)) if S.shape == (3,) else S, (n, 3), "seeds")
         c = self._chains[finger]
         lo, hi = self.lower[:3], self.upper[:3]
         local = (targets - c.t0) @ c.R0
@@ -325,14 +358,14 @@ class TriFinger:
         err = np.linalg.norm(F - targets[:, None, :], axis=2)
         inside = np.all((lo - _LIMIT_TOL <= C) & (hi + _LIMIT_TOL >= C), axis=2)
         good = inside & (err <= tol)
-        dist = np.linalg.norm(Cc - seeds[:, None, :], axis=2)
+        dist = np.linalg.norm(Cc - S[:, None, :], axis=2)
         # Prefer good solutions nearest the seed; otherwise the smallest error.
         score = np.where(good, dist, 1e6 + err)
         best = np.argmin(score, axis=1)
         idx = np.arange(n)
         return Cc[idx, best], good[idx, best], err[idx, best]
 
-    def ik_finger_unchecked(self, finger: int, target: np.ndarray, seed: np.ndarray, tol: float = 1e-6) -> IKResult:
+    def ik_finger_unchecked(self, finger: int, target: Array, seed: Array, tol: float = 1e-6) -> IKResult:
         """:meth:`ik_finger` without input checks, for hot loops: ``finger`` an int in 0..2, ``target`` (3,)
         and ``seed`` (3,) finite float arrays (the scalar version of :meth:`ik_finger_batch`, an order of
         magnitude faster for one target)."""
@@ -347,7 +380,8 @@ class TriFinger:
         zin_abs = math.sqrt(max(X * X + Z * Z - a * a, 0.0))
         lo1, lo2, lo3, hi1, hi2, hi3 = self._lim
         s1, s2, s3 = float(seed[0]), float(seed[1]), float(seed[2])
-        best, best_score = None, math.inf
+        b1 = b2 = b3 = 0.0
+        best_score = math.inf
         pi, tau = math.pi, 2.0 * math.pi
         base1 = math.atan2(X, Z)
         for sz in (-1.0, 1.0):
@@ -366,16 +400,16 @@ class TriFinger:
                 out = max(lo1 - q1, q1 - hi1, 0.0) + max(lo2 - q2, q2 - hi2, 0.0) + max(lo3 - q3, q3 - hi3, 0.0)
                 score = (q1 - s1) ** 2 + (q2 - s2) ** 2 + (q3 - s3) ** 2 + (1e6 * out if out > _LIMIT_TOL else 0.0)
                 if score < best_score:
-                    best_score, best = score, (q1, q2, q3)
-        q1 = min(max(best[0], lo1), hi1)
-        q2 = min(max(best[1], lo2), hi2)
-        q3 = min(max(best[2], lo3), hi3)
+                    best_score, b1, b2, b3 = score, q1, q2, q3
+        q1 = min(max(b1, lo1), hi1)
+        q2 = min(max(b2, lo2), hi2)
+        q3 = min(max(b3, lo3), hi3)
         fx, fy, fz = self._fk_one(c, q1, q2, q3)
         err = math.sqrt((fx - tx) ** 2 + (fy - ty_) ** 2 + (fz - tz_) ** 2)
         return IKResult(np.array((q1, q2, q3)), err <= tol, err)
 
     @staticmethod
-    def _fk_one(c: _Chain, q1: float, q2: float, q3: float) -> tuple:
+    def _fk_one(c: _Chain, q1: float, q2: float, q3: float) -> tuple[float, float, float]:
         # Scalar closed-form fingertip position of one finger (world frame).
         s2, c2 = math.sin(q2), math.cos(q2)
         s23, c23 = math.sin(q2 + q3), math.cos(q2 + q3)
@@ -392,7 +426,7 @@ class TriFinger:
         )
 
     @staticmethod
-    def _finger(finger) -> int:
+    def _finger(finger: int) -> int:
         if finger.__class__ is int and 0 <= finger < 3:
             return finger
         if isinstance(finger, bool) or not isinstance(finger, (int, np.integer)) or not 0 <= finger < 3:

@@ -32,6 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._checks import as_rng
+from ..clock import Clock, WallClock, make_clock
 from ..errors import InvalidInputError
 from ..geometry import Pose, distance, interpolate, path_length, quat_to_matrix
 from ..grasp.grasp import Grasp, pinch_turn_check
@@ -77,13 +78,15 @@ class Planner:
         self.collision = CollisionModel(self.robot, obj)
         self.obj: ObjectSpec = self.collision.obj
         self._samplers: dict[GraspOptions, GraspSampler] = {}
-        self._optimizers: dict[OptOptions, TrajectoryOptimizer] = {}
+        self._optimizers: dict[tuple[OptOptions, bool], TrajectoryOptimizer] = {}
 
-    def optimizer(self, options: OptOptions) -> TrajectoryOptimizer:
-        """The trajectory optimiser for ``options`` (built on first use)."""
-        o = self._optimizers.get(options)
+    def optimizer(self, options: OptOptions, wall_limit: bool = False) -> TrajectoryOptimizer:
+        """The trajectory optimiser for ``options`` (built on first use); ``wall_limit``: IPOPT stops at
+        ``options.max_time`` of wall time (for a planner on the wall clock)."""
+        key = (options, bool(wall_limit))
+        o = self._optimizers.get(key)
         if o is None:
-            o = self._optimizers[options] = TrajectoryOptimizer(self.robot, self.collision, options)
+            o = self._optimizers[key] = TrajectoryOptimizer(self.robot, self.collision, options, wall_limit)
         return o
 
     def sampler(self, options: GraspOptions) -> GraspSampler:
@@ -96,15 +99,18 @@ class Planner:
     def prepare(self, options: PlanOptions | None = None) -> None:
         """Build the trajectory-optimisation problems ahead (a one-time cost of a few seconds that
         :meth:`plan` otherwise pays on first use, outside its budget)."""
-        self.optimizer((options or PlanOptions()).optimize).prepare()
+        o = options or PlanOptions()
+        self.optimizer(o.optimize, o.clock == "wall").prepare()
 
-    def plan(self, state: State, goal: Goal, *, options: PlanOptions | None = None) -> Plan:
+    def plan(self, state: State, goal: Goal, *, options: PlanOptions | None = None, clock: Clock | None = None) -> Plan:
         """Run the grasp-planning loop (see the module docstring) from ``state`` to ``goal``.
 
         Args:
             state: the start; its object must be this planner's.
             goal: the goal; its object must be this planner's.
             options: :class:`~rrc_opt.planning.PlanOptions` (defaults when None).
+            clock: the clock to run the budget on and charge the work to (default: a new one of
+                ``options.clock``); a caller that plans in parts passes its own.
         """
         options = options or PlanOptions()
         if not isinstance(options, PlanOptions):
@@ -114,7 +120,7 @@ class Planner:
         if goal.obj != self.obj or state.obj != self.obj:
             raise InvalidInputError(f"this planner is for the {self.obj.name}; got a state of the "
                                     f"{state.obj.name} and a goal for the {goal.obj.name}")
-        return _Run(self, state, goal, options).run()
+        return _Run(self, state, goal, options, clock).run()
 
     def verify_path(self, sampler: GraspSampler, grasp: Grasp, P: Array, Q: Array, J: Array, max_step: float,
                     substeps: int = 4, max_drift: float = 1e-3) -> str:
@@ -148,13 +154,21 @@ class _Attempt:
 class _Run:
     """One run of the planning loop: the problem, the deadline and the statistics."""
 
-    def __init__(self, planner: Planner, state: State, goal: Goal, options: PlanOptions) -> None:
+    def __init__(self, planner: Planner, state: State, goal: Goal, options: PlanOptions,
+                 clock: Clock | None = None) -> None:
         self.planner, self.goal, self.o = planner, goal, options
-        self.t0 = time.perf_counter()
-        self.deadline = self.t0 + options.budget  # extended by the (uncharged) optimisation builds
+        self.clock: Clock = make_clock(options.clock) if clock is None else clock
+        self.wall_clock = isinstance(self.clock, WallClock)
+        self.wall0 = time.perf_counter()
+        self.counts0 = dict(self.clock.counts)
+        self.clock.charge("plan")
+        self.t0 = self.clock.now()
+        self.deadline = self.t0 + options.budget  # on the wall clock, extended by the (uncharged) builds
         self.rng = as_rng(options.seed)
         self.stats = PlanStats(planner=options.rrt.planner, mode=options.mode)
         self.sampler = planner.sampler(options.grasp)
+        if clock is None:  # a new plan (not a part of one): nothing carried over from earlier plans
+            self.sampler.reset()
         self.cost = goal_cost(goal)
         self.kind: GoalKind = "position" if goal.level != 4 else (
             "long_axis" if goal.obj.long_axis_cost else "orientation")
@@ -167,13 +181,18 @@ class _Run:
 
     def left(self) -> float:
         """Budget left [s]."""
-        return self.deadline - time.perf_counter()
+        return self.deadline - self.clock.now()
 
     def done(self, plan: Plan) -> Plan:
         """Time a found plan (a regrasp plan's parts are timed already) and finish the statistics."""
         if plan.found and self.o.timing is not None and plan.follow_up is None:
-            plan = time_plan(self.planner.robot, self.sampler, plan, self.o.timing, self.o.time_raw, self.stats)
-        self.stats.time_total = time.perf_counter() - self.t0
+            plan = time_plan(self.planner.robot, self.sampler, plan, self.o.timing, self.o.time_raw, self.stats,
+                             self.clock)
+        stats = self.stats
+        stats.time_total = time.perf_counter() - self.wall0
+        stats.work_time = self.clock.now() - self.t0 - (stats.time_build if self.wall_clock else 0.0)
+        stats.work = {k: v - self.counts0.get(k, 0.0) for k, v in self.clock.counts.items()
+                      if v != self.counts0.get(k, 0.0)}
         if plan.stats is not self.stats:
             plan = dataclasses.replace(plan, stats=self.stats)
         logger.info("plan: %r", plan)
@@ -198,7 +217,7 @@ class _Run:
         best: _Attempt | None = None  # the search whose path came nearest the goal
         stopped_early, tol_next = False, math.nan
         attempt = -1
-        for item in grasp_schedule(self.sampler, self.state, targets, o, self.t0, stats):
+        for item in grasp_schedule(self.sampler, self.state, targets, o, self.clock, self.t0, stats):
             if not isinstance(item, Candidate):  # the goal-holding grasps are used up
                 if o.regrasp == "auto" and stats.grasps_sampled == 0:
                     regrasp = self.regrasp()
@@ -236,9 +255,11 @@ class _Run:
         if grasp.q is None:  # not realised: nothing holds it at the start
             return None, None
         realise = self.realiser(grasp)
-        checker = PoseChecker(realise, o.rrt.max_joint_step, o.rrt.edge_resolution, pinch_turn_check(grasp))
+        checker = PoseChecker(realise, o.rrt.max_joint_step, o.rrt.edge_resolution, pinch_turn_check(grasp),
+                              self.clock)
         if o.mode == "opt_first" and self.left() >= o.optimize.max_time:
             guess = self.planner.straight_guess(grasp, start, target, o.optimize)
+            self.clock.charge("ik_point", 3 * (len(guess[0]) - 1))
             self.build(len(guess[0]))
             path = self.optimise(grasp, guess, target, tol)
             if path is not None:
@@ -273,7 +294,7 @@ class _Run:
         if o.mode != "rrt_only" and self.left() < o.optimize.max_time:
             stats.opt_fallback.append("skipped: budget")
         elif o.mode != "rrt_only":
-            n = self.planner.optimizer(o.optimize).n_knots(path_length(P, Q))
+            n = self.optimizer().n_knots(path_length(P, Q))
             self.build(n)
             path = self.optimise(search.grasp, resample(P, Q, J, n), search.target, tol)
             if path is not None:
@@ -283,22 +304,27 @@ class _Run:
         return Plan("success", search.grasp, P, Q, J, P, Q, J, self.cost(P[-1], Q[-1]), tol, produced_by="rrt",
                     stats=stats)
 
+    def optimizer(self) -> TrajectoryOptimizer:
+        return self.planner.optimizer(self.o.optimize, self.wall_clock)
+
     def build(self, n: int) -> None:
-        """Build the ``n``-knot problem if needed; its build time is not charged (the deadline moves)."""
-        opt = self.planner.optimizer(self.o.optimize)
+        """Build the ``n``-knot problem if needed; its build time is not charged (on the wall clock the
+        deadline moves)."""
+        opt = self.optimizer()
         if opt.is_built(n):
             return
         t = time.perf_counter()
         opt.problem(n)
         dt = time.perf_counter() - t
         self.stats.time_build += dt
-        self.deadline += dt
+        if self.wall_clock:
+            self.deadline += dt
 
     def optimise(self, grasp: Grasp, guess: Path, target: Target, tol: float) -> Path | None:
         """Optimise ``guess``; the result only when it converged, ends within ``tol`` and passes
         re-verification."""
         o, stats = self.o, self.stats
-        opt = self.planner.optimizer(o.optimize)
+        opt = self.optimizer()
         # Goal region in position and angle such that the RRC cost stays within tol.
         eps_p = tol / _POSITION_COST_GAIN
         eps_a = tol * math.pi
@@ -308,6 +334,7 @@ class _Run:
         stats.opt_runs += 1
         stats.opt_iterations += res.iterations
         stats.opt_status.append(res.status)
+        self.clock.charge("opt_iteration", res.iterations * len(guess[0]))
         if not res.found:
             stats.opt_fallback.append(f"solver: {res.status}")
             return None
@@ -315,7 +342,8 @@ class _Run:
         if self.cost(P[-1], Q[-1]) > tol + 1e-9:
             stats.opt_fallback.append("end outside the goal region")
             return None
-        reason = self.planner.verify_path(self.sampler, grasp, P, Q, J, o.optimize.max_joint_step)
+        reason = verify_path(self.planner.robot, self.planner.collision, self.sampler, grasp, P, Q, J,
+                             o.optimize.max_joint_step, clock=self.clock)
         if reason:
             stats.opt_fallback.append(f"re-verification: {reason}")
             logger.info("optimised path failed re-verification (%s); keeping the RRT path", reason)
@@ -324,9 +352,10 @@ class _Run:
 
     def regrasp(self) -> Plan | None:
         def plan_part(state: State, goal: Goal, options: PlanOptions) -> Plan:
-            return self.planner.plan(state, goal, options=options)
+            return self.planner.plan(state, goal, options=options, clock=self.clock)
 
-        return plan_regrasp(plan_part, self.planner.obj, self.state, self.goal, self.o, self.deadline, self.stats)
+        return plan_regrasp(plan_part, self.planner.obj, self.state, self.goal, self.o, self.clock, self.deadline,
+                            self.stats)
 
     def realiser(self, grasp: Grasp) -> Callable[[Array, Array, Array], Array | None]:
         """``realise(position (3,), quaternion (4,), seed (9,))``: the joints holding ``grasp`` at that pose

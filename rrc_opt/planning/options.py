@@ -8,6 +8,7 @@ from typing import Literal, get_args
 
 import numpy as np
 
+from ..clock import ClockKind
 from ..errors import InvalidInputError
 from ..grasp.sampler import GraspOptions
 from ..traj.optimize import OptOptions
@@ -37,14 +38,18 @@ class PlanOptions:
     """Options of :func:`~rrc_opt.planning.plan` (validated when built).
 
     Attributes:
-        budget: wall-time limit of the whole loop [s]. Building an optimisation problem on its first
-            use (about a second, once per process; see :meth:`~rrc_opt.planning.Planner.prepare`) is not
-            counted.
+        budget: time limit of the whole loop [s] on its clock. Building an optimisation problem on its
+            first use (about a second, once per process; see :meth:`~rrc_opt.planning.Planner.prepare`) is
+            not counted.
+        clock: ``"work"`` (default): budgets run on a model of the work done (:class:`~rrc_opt.clock.WorkClock`,
+            calibrated to this machine kind's wall time), so that a plan depends only on its inputs and
+            seed; ``"wall"``: on the wall clock, for runs next to a real robot.
         grasp_share: share of the budget for sampling grasps; grasps that also hold
             at the goal (IK and collision-free there) are tried first.
         max_attempts: grasps tried at most.
         tolerance_min, tolerance_max: goal-region size for the first and the last attempt [RRC cost].
-        seed: seed of the loop's random generator (same seed, same plan, budgets permitting).
+        seed: seed of the loop's random generator (same seed, same plan; on the wall clock, budgets
+            permitting).
         rrt: :class:`~rrc_opt.traj.rrt.RRTOptions` (its ``budget`` caps each search).
         grasp: :class:`~rrc_opt.grasp.sampler.GraspOptions`.
         mode: ``"opt_first"`` (for each grasp, optimise a straight-line guess first;
@@ -82,8 +87,11 @@ class PlanOptions:
     regrasp_after: float = 0.15
     via_fractions: tuple[float, ...] = (0.6, 0.3)
     via_lift: float = 0.015
+    clock: ClockKind = "work"
 
     def __post_init__(self) -> None:
+        if self.clock not in ("work", "wall"):
+            raise InvalidInputError(f"clock must be 'work' or 'wall', got {self.clock!r}")
         if self.mode not in MODES:
             raise InvalidInputError(f"mode must be one of {MODES}, got {self.mode!r}")
         if not isinstance(self.optimize, OptOptions):

@@ -10,11 +10,11 @@ not by the largest region.
 from __future__ import annotations
 
 import dataclasses
-import time
 from collections.abc import Callable
 
 import numpy as np
 
+from ..clock import Clock
 from ..geometry import Pose, quat_to_matrix
 from ..model.objects import ObjectSpec
 from ..task import Goal, State
@@ -28,14 +28,15 @@ PlanFunction = Callable[[State, Goal, PlanOptions], Plan]
 
 
 def plan_regrasp(plan: PlanFunction, obj: ObjectSpec, state: State, goal: Goal, options: PlanOptions,
-                 deadline: float, stats: PlanStats) -> Plan | None:
+                 clock: Clock, deadline: float, stats: PlanStats) -> Plan | None:
     """A regrasp plan (see the module docstring), or None when none is found before ``deadline``.
 
     Args:
-        plan: the planning loop (planning ``State`` -> ``Goal`` under ``PlanOptions``), run for both parts.
+        plan: the planning loop (planning ``State`` -> ``Goal`` under ``PlanOptions``, on ``clock``), run for
+            both parts.
         obj: the object.
         state, goal, options: the problem and the options of the enclosing run.
-        deadline: ``time.perf_counter()`` value [s] by which to give up.
+        clock: the enclosing run's planning clock; deadline: the time on it [s] by which to give up.
         stats: the enclosing run's statistics (regrasp tries; the parts' counters are added to it).
 
     Returns:
@@ -46,7 +47,7 @@ def plan_regrasp(plan: PlanFunction, obj: ObjectSpec, state: State, goal: Goal, 
     lowest = -float(np.min((obj.corners @ start.rotation.T)[:, 2]))
     fractions = options.via_fractions
     for i, f in enumerate(fractions):
-        remaining = deadline - time.perf_counter()
+        remaining = deadline - clock.now()
         if remaining <= 0.0:
             return None
         # Half of what is left for each set-down pose in turn ("auto": the search for a single grasp goes on
@@ -64,7 +65,7 @@ def plan_regrasp(plan: PlanFunction, obj: ObjectSpec, state: State, goal: Goal, 
         end, q_end = first.positions[-1], first.quaternions[-1]
         low = -float(np.min((obj.corners @ quat_to_matrix(q_end).T)[:, 2]))
         set_down = Pose([end[0], end[1], low], q_end)
-        rest = max(share - first.stats.time_total, 1e-3)
+        rest = max(share - first.stats.work_time, 1e-3)
         # Only grasps that hold at the set-down pose and at the goal: others would not reach the goal region.
         then = plan(State(state.q, np.zeros(9), set_down, obj), goal,
                     dataclasses.replace(sub, budget=rest, grasp_share=1.0, regrasp_after=1.0))

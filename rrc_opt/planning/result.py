@@ -49,6 +49,10 @@ class PlanStats:
         time_grasp, time_rrt, time_shortcut, time_opt, time_timing: wall time per stage [s];
         time_build: building optimisation problems on first use (not charged to the budget);
         time_total: the whole run.
+        work_time: the run's time [s] on its planning clock (:attr:`~rrc_opt.planning.PlanOptions.clock`):
+            the modelled time of its work on the work clock, its wall time (builds excluded) on the wall
+            clock; what an episode charges to the simulated clock for the plan.
+        work: the units of work done, by kind (:data:`~rrc_opt.clock.Work`).
         timing_status: the timing stage's status ("" when it did not run), timing_reason: what made it fail
             ("" when it did not); timing_drift: the largest
             fingertip distance [m] from its contact on the timed trajectory between waypoints (nan when not
@@ -75,6 +79,8 @@ class PlanStats:
     time_build: float = 0.0
     time_timing: float = 0.0
     time_total: float = 0.0
+    work_time: float = 0.0
+    work: dict[str, float] = field(default_factory=dict)
     timing_status: str = ""
     timing_reason: str = ""
     timing_drift: float = math.nan

@@ -15,6 +15,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 
 from .._checks import as_rng
+from ..clock import Clock
 from ..geometry import Pose, quat_to_matrix
 from ..grasp.grasp import Grasp
 from ..grasp.sampler import GraspSampler
@@ -41,8 +42,8 @@ class RegraspCue:
     """The goal-holding grasps are used up, or late: the moment to plan a regrasp."""
 
 
-def grasp_schedule(sampler: GraspSampler, state: State, targets: list[Target], options: PlanOptions, t0: float,
-                   stats: PlanStats) -> Iterator[Candidate | RegraspCue]:
+def grasp_schedule(sampler: GraspSampler, state: State, targets: list[Target], options: PlanOptions, clock: Clock,
+                   t0: float, stats: PlanStats) -> Iterator[Candidate | RegraspCue]:
     """Grasps to try in order (see the module docstring), with one :class:`RegraspCue` among them.
 
     Args:
@@ -50,7 +51,7 @@ def grasp_schedule(sampler: GraspSampler, state: State, targets: list[Target], o
         state: the start (robot joints and object pose).
         targets: the goal targets (:func:`~rrc_opt.planning.targets.goal_targets`).
         options: the loop's options (budget shares, seed).
-        t0: the loop's start time (``time.perf_counter()``) [s].
+        clock: the loop's planning clock; t0: the loop's start time on it [s].
         stats: counters to update (``grasps_sampled``, ``time_grasp``).
     """
     rng = as_rng(options.seed + 1)
@@ -58,18 +59,18 @@ def grasp_schedule(sampler: GraspSampler, state: State, targets: list[Target], o
     holding: list[int | None] = [i for i, t in enumerate(targets) if in_workspace(corners, t[0], quat_to_matrix(t[1]))]
     cue_due = True  # the regrasp cue is still to come
     for indices, share in ((holding, options.grasp_share), ([None], 1.0)):
-        budget = t0 + share * options.budget - time.perf_counter()
+        budget = t0 + share * options.budget - clock.now()
         if budget <= 0 or not indices:
             if cue_due:
                 cue_due = False
                 yield RegraspCue()
             continue
         streams = {i: sampler.batches(state.object_pose, state.q, rng, budget,
-                                      None if i is None else Pose(*targets[i])) for i in indices}
+                                      None if i is None else Pose(*targets[i]), clock=clock) for i in indices}
         others = indices[1:]
         turn = 0
         while streams:
-            if cue_due and time.perf_counter() > t0 + options.regrasp_after * options.budget:
+            if cue_due and clock.now() > t0 + options.regrasp_after * options.budget:
                 cue_due = False
                 yield RegraspCue()
             live = [i for i in others if i in streams]

@@ -15,11 +15,12 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
+from ..clock import Clock
 from ..geometry import Pose, interpolate
 from ..grasp.grasp import Grasp
 from ..grasp.sampler import GraspSampler
 from ..model.trifinger import TriFinger
-from ..traj.timing import DUPLICATE_TOLERANCE, TimingOptions, time_parametrize
+from ..traj.timing import DUPLICATE_TOLERANCE, TimingOptions, TimingResult, time_parametrize
 from ..traj.trajectory import Trajectory
 from .result import Plan, PlanStats
 
@@ -34,9 +35,10 @@ DENSIFY_ROUNDS = 2
 
 
 def time_plan(robot: TriFinger, sampler: GraspSampler, plan: Plan, timing: TimingOptions, time_raw: bool,
-              stats: PlanStats) -> Plan:
+              stats: PlanStats, clock: Clock | None = None) -> Plan:
     """``plan`` with its trajectory (and, with ``time_raw``, its raw trajectory) timed; the path densified
-    where needed (see the module docstring). Records the stage's status, drift and time in ``stats``."""
+    where needed (see the module docstring). Records the stage's status, drift and time in ``stats``; charges
+    ``clock`` (when given) a timing point per grid point and a pose check per inserted waypoint."""
     t = time.perf_counter()
     grasp = plan.grasp
     assert grasp is not None  # a found plan has a grasp
@@ -47,12 +49,16 @@ def time_plan(robot: TriFinger, sampler: GraspSampler, plan: Plan, timing: Timin
         return plan
     for rounds in range(DENSIFY_ROUNDS + 1):
         res = time_parametrize(J, P, Q, robot, timing)
+        if clock is not None:
+            clock.charge("timing_point", _grid_points(res, timing))
         if not res.found or res.trajectory is None:
             break
         drift = spline_drift(robot, res.trajectory, grasp)
         stats.timing_drift = drift
         if drift <= MAX_CONTACT_DRIFT or rounds == DENSIFY_ROUNDS:
             break
+        if clock is not None:
+            clock.charge("pose_check", len(P) - 1)
         P, Q, J = densify(sampler, grasp, P, Q, J)
     changes: dict[str, object] = {}
     if len(P) != len(plan.positions):
@@ -67,10 +73,19 @@ def time_plan(robot: TriFinger, sampler: GraspSampler, plan: Plan, timing: Timin
         changes["raw_trajectory"] = trajectory
     elif time_raw and len(plan.raw_joints) >= 2:
         raw = time_parametrize(plan.raw_joints, plan.raw_positions, plan.raw_quaternions, robot, timing)
+        if clock is not None:
+            clock.charge("timing_point", _grid_points(raw, timing))
         changes["raw_trajectory"] = raw.trajectory if raw.found else None
         stats.raw_timing_status = raw.status
     stats.time_timing = time.perf_counter() - t
     return dataclasses.replace(plan, **changes)  # type: ignore[arg-type]  # keys are Plan fields
+
+
+def _grid_points(res: TimingResult, timing: TimingOptions) -> int:
+    """Grid points of a timing run: the TOPPRA grid's, or the profile's samples."""
+    traj = res.trajectory
+    grid = getattr(traj, "grid", None) if traj is not None else None
+    return int(len(grid)) if grid is not None and len(grid) else int(timing.grid_points)
 
 
 def spline_drift(robot: TriFinger, traj: Trajectory, grasp: Grasp) -> float:

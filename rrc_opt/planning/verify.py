@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from ..clock import Clock
 from ..geometry import Pose, interpolate
 from ..grasp.grasp import Grasp, pinch_turn_check
 from ..grasp.sampler import GraspSampler
@@ -18,7 +19,8 @@ Array = NDArray[np.float64]
 
 
 def verify_path(robot: TriFinger, collision: CollisionModel, sampler: GraspSampler, grasp: Grasp, P: Array,
-                Q: Array, J: Array, max_step: float, substeps: int = 4, max_drift: float = 1e-3) -> str:
+                Q: Array, J: Array, max_step: float, substeps: int = 4, max_drift: float = 1e-3,
+                clock: Clock | None = None) -> str:
     """Check a path with Pinocchio and Coal; "" when it holds, else the first reason it does not.
 
     The path holds when consecutive joint configurations differ by at most ``max_step`` [rad] per joint,
@@ -33,6 +35,7 @@ def verify_path(robot: TriFinger, collision: CollisionModel, sampler: GraspSampl
         robot, collision, sampler: the models of the planner.
         grasp: the grasp the path keeps.
         P, Q, J: the path: positions (n, 3) [m], quaternions (n, 4), joints (n, 9) [rad].
+        clock: charged one pose check per checked pose (None: nothing charged).
     """
     allowed = sampler.allowed_pairs(grasp.active)
     act = grasp.active
@@ -53,6 +56,8 @@ def verify_path(robot: TriFinger, collision: CollisionModel, sampler: GraspSampl
                 Pi, Qi = interpolate(P[i], Q[i], P[i + 1], Q[i + 1], [t])
                 p, q, j = Pi[0], Qi[0], (1 - t) * J[i] + t * J[i + 1]
             pose = Pose(p, q)
+            if clock is not None:
+                clock.charge("pose_check")
             if not in_workspace(corners, p, pose.rotation, 0.0 if t == 0.0 else 1e-3):
                 return "object outside the workspace"
             targets = grasp.tip_targets(pose)

@@ -65,6 +65,9 @@ GOAL_KINDS: tuple[GoalKind, ...] = ("position", "orientation", "long_axis")
 """End constraints: position only (levels 1-3), full orientation (cube level 4), long axis (cuboid level 4)."""
 _IpoptOption = bool | int | float | str
 
+WALL_SAFETY = 30.0
+"""IPOPT's wall-time limit in units of ``OptOptions.max_time`` when the planner runs on the work clock."""
+
 
 @dataclass(frozen=True)
 class OptOptions:
@@ -76,7 +79,12 @@ class OptOptions:
         trust_region: largest joint deviation from the initial guess [rad].
         max_joint_step: largest joint change between consecutive knots [rad].
         w_length, w_goal: cost weights (see the module docstring).
-        max_iter: IPOPT iterations. max_time: IPOPT wall-time limit [s].
+        max_iter: IPOPT iterations at most.
+        max_time: time [s] an optimisation may take: the planner starts one only with that much of its
+            budget left. With a wall-clock planner it is also IPOPT's wall-time limit; on the work clock
+            IPOPT stops at ``max_iter`` alone (with a wall-time safety limit of
+            :data:`WALL_SAFETY` x ``max_time``, which a healthy run never reaches), so that runs do not
+            depend on the machine's load.
         clearance: margin [m] kept by the lower links beyond their capsules.
         clearance_points: points per lower link for the clearance constraints (0: none).
         floor_clearance: height [m] the object's lowest corner keeps above the floor at the inner knots,
@@ -142,7 +150,7 @@ class _Problem:
     """One NLP structure: N knots, a set of active fingers, a goal kind."""
 
     def __init__(self, robot: TriFinger, corners: Array, n: int, opts: OptOptions,
-                 clearance_fn: ca.Function | None, n_points: int, radius: float) -> None:
+                 clearance_fn: ca.Function | None, n_points: int, radius: float, wall_time: float) -> None:
         self.n = n
         A = ca.SX.sym("a", 3)  # 1 for the fingers that hold the object, 0 for those held at their start joints
         K = ca.SX.sym("k", 2)  # goal kind: (full orientation, long axis); both 0 for position only
@@ -215,7 +223,7 @@ class _Problem:
             "ipopt.max_iter": int(opts.max_iter),
             "ipopt.tol": 1e-6,
             "ipopt.constr_viol_tol": 1e-8,
-            "ipopt.max_wall_time": float(opts.max_time),
+            "ipopt.max_wall_time": float(wall_time),
             "ipopt.sb": "yes",
         }
         self.solver = ca.nlpsol("trajopt", "ipopt", nlp, ipopt)
@@ -257,10 +265,14 @@ class TrajectoryOptimizer:
         collision: the :class:`~rrc_opt.model.collision.CollisionModel` of the robot and the object
             (the object's size and corners, the lower links' capsules).
         options: :class:`OptOptions`.
+        wall_limit: stop IPOPT at ``options.max_time`` of wall time (a wall-clock planner); False: at
+            ``max_iter`` (see :attr:`OptOptions.max_time`).
     """
 
-    def __init__(self, robot: TriFinger, collision: CollisionModel, options: OptOptions | None = None) -> None:
+    def __init__(self, robot: TriFinger, collision: CollisionModel, options: OptOptions | None = None,
+                 wall_limit: bool = True) -> None:
         self.robot = robot
+        self.wall_limit = bool(wall_limit)
         self.half_size = np.asarray(collision.obj.half_size, dtype=float)
         self.corners = np.asarray(collision.obj.corners, dtype=float)
         self.options = options or OptOptions()
@@ -294,8 +306,9 @@ class TrajectoryOptimizer:
         pr = self._problems.get(n)
         if pr is None:
             t0 = time.perf_counter()
+            limit = self.options.max_time * (1.0 if self.wall_limit else WALL_SAFETY)
             pr = self._problems[n] = _Problem(self.robot, self.corners, n, self.options,
-                                              self._clearance_fn, self.n_points, self.radius)
+                                              self._clearance_fn, self.n_points, self.radius, limit)
             logger.debug("built the %d-knot trajectory problem in %.3f s", n, time.perf_counter() - t0)
         return pr
 

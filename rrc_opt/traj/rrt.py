@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .. import geometry
+from ..clock import Clock, WallClock
 from ..errors import InvalidInputError
 
 __all__ = ["RRTOptions", "RRTResult", "PoseChecker", "plan_rrt", "shortcut", "PlannerName", "PLANNERS",
@@ -59,7 +60,7 @@ class RRTOptions:
         edge_resolution: largest pose distance between checked poses on an edge.
         max_joint_step: largest joint change between consecutive checked poses [rad].
         max_nodes: tree size limit (>= 1; for ``"birrt"`` both trees together).
-        budget: time limit of one search [s].
+        budget: time limit of one search [s] on the checker's clock (:mod:`rrc_opt.clock`).
         n_shortcuts: random shortcut attempts after a path is found (>= 0).
 
     Raises:
@@ -103,22 +104,26 @@ class PoseChecker:
         motion_ok: optional ``motion_ok(quaternion (4,), quaternion (4,)) -> bool``, whether the grasp
             can turn the object from the first orientation to the second along their slerp (checked once
             per edge, between its end orientations).
+        clock: the clock each pose check is charged to and the searches' deadlines are read on
+            (default: a new :class:`~rrc_opt.clock.WallClock`).
 
     Attributes:
         checks: poses checked so far (calls of ``realise``).
     """
 
     def __init__(self, realise: Realise, max_joint_step: float, edge_resolution: float,
-                 motion_ok: MotionCheck | None = None) -> None:
+                 motion_ok: MotionCheck | None = None, clock: Clock | None = None) -> None:
         self._realise = realise
         self.max_joint_step = max_joint_step
         self.edge_resolution = edge_resolution
         self._motion_ok = motion_ok
+        self.clock: Clock = WallClock() if clock is None else clock
         self.checks = 0
 
     def pose(self, p: Array, q: Array, seed: Array) -> Array | None:
         """Joint configuration holding the grasp at (p, q), continuous from ``seed``; None when infeasible."""
         self.checks += 1
+        self.clock.charge("pose_check")
         j = self._realise(p, q, seed)
         if j is None or np.max(np.abs(j - seed)) > self.max_joint_step:
             return None
@@ -227,7 +232,7 @@ def plan_rrt(
         sample: draws a random (position, quaternion) from the free space.
         rng: random generator.
         options: :class:`RRTOptions`.
-        deadline: ``time.perf_counter()`` value to stop at (default: now + options.budget).
+        deadline: time on ``checker.clock`` to stop at (default: now + options.budget).
         goal_joints: (9,) joints holding the grasp at ``goal`` [rad]; needed by ``"birrt"``, which
             otherwise runs as ``"rrt_connect"``.
 
@@ -235,7 +240,8 @@ def plan_rrt(
         An :class:`RRTResult`; the search stops at ``max_nodes`` nodes or at the deadline.
     """
     t0 = time.perf_counter()
-    deadline = t0 + options.budget if deadline is None else min(deadline, t0 + options.budget)
+    now = checker.clock.now()
+    deadline = now + options.budget if deadline is None else min(deadline, now + options.budget)
     checks0 = checker.checks
     tree = _Tree(options.max_nodes)
     p0, q0, j0 = start
@@ -248,7 +254,7 @@ def plan_rrt(
     gp, gq = goal
     greedy = options.planner != "rrt"
     it = 0
-    while tree.n < options.max_nodes and time.perf_counter() < deadline:
+    while tree.n < options.max_nodes and checker.clock.now() < deadline:
         it += 1
         tp, tq = (gp, gq) if rng.random() < options.goal_bias else sample(rng)
         i, _ = _steer(checker, tree, tree.nearest(tp, tq), tp, tq, options, greedy, deadline, cost, tolerance)
@@ -282,7 +288,7 @@ def _steer(checker: PoseChecker, tree: _Tree, i: int, tp: Array, tq: Array, opti
             tree.best = i
         if c <= tolerance or t >= 1.0:
             return i, t >= 1.0
-        if not greedy or tree.n >= options.max_nodes or time.perf_counter() >= deadline:
+        if not greedy or tree.n >= options.max_nodes or checker.clock.now() >= deadline:
             return i, False
 
 
@@ -297,7 +303,7 @@ def _birrt(checker: PoseChecker, ta: _Tree, goal: tuple[Array, Array], goal_join
     tb = _Tree(options.max_nodes)
     tb.best = tb.add(gp, gq, goal_joints, -1, cost(gp, gq))
     start_tree, it = ta, 0
-    while ta.n + tb.n < options.max_nodes and time.perf_counter() < deadline:
+    while ta.n + tb.n < options.max_nodes and checker.clock.now() < deadline:
         it += 1
         # Goal bias: steer towards the other tree's newest node.
         tp, tq = (tb.P[tb.n - 1], tb.Q[tb.n - 1]) if rng.random() < options.goal_bias else sample(rng)

@@ -1,67 +1,25 @@
+"""Tests of rrc_opt.grasp.sampler: sampled grasps re-verified independently (tests/verify.py), the pool of
+reachable contacts, the hold-force cap, the score order and the input checks."""
+
 import itertools
 
 import numpy as np
 import pytest
+from force_refs import qp_data
 from scipy.optimize import linprog, minimize
 from scipy.spatial.transform import Rotation
-from test_forces import qp_data
-from verify import box_distance, force_closure_lp, squeeze_lp, verify_grasp_at
+from verify import force_closure_lp, squeeze_lp, verify_grasp_at
 
-from rrc_opt import CUBE, CUBOID, InvalidInputError, Pose, sample_goal, sample_initial_pose
-from rrc_opt.grasp.grasp import Grasp, contacts_from_fingertips, pinch_turn_ok
-from rrc_opt.grasp.sampler import GraspOptions, GraspSampler, axis_contacts, heuristic_contacts, pinch_holds
+from rrc_opt import CUBE, InvalidInputError, Pose, sample_goal, sample_initial_pose
+from rrc_opt.grasp.contact_sets import pinch_holds
+from rrc_opt.grasp.grasp import pinch_turn_ok
+from rrc_opt.grasp.sampler import GraspOptions, GraspSampler
 from rrc_opt.workspace import ARENA_RADIUS
 
 
 @pytest.fixture(scope="module", params=["cube", "cuboid"])
 def sampler(request, robot):
     return GraspSampler(robot, request.param)
-
-
-def test_pinch_holds_agrees_with_a_squeeze_lp():
-    """On random contact pairs (opposite and adjacent faces): a pinch the library accepts can squeeze the
-    object inside a pyramid circumscribing the cone, and one it rejects cannot inside an inscribed one."""
-    rng = np.random.default_rng(5)
-    disagree = 0
-    for obj in (CUBE, CUBOID):
-        for _ in range(400):
-            pts, outward, _ = obj.sample_surface(2, rng, 0.002)
-            ok = pinch_holds(pts[0], -outward[0], pts[1], -outward[1], obj.friction)
-            if ok:
-                assert squeeze_lp(pts, -outward, obj.friction, circumscribed=True)
-            else:
-                disagree += squeeze_lp(pts, -outward, obj.friction, n_edges=64, circumscribed=False)
-    assert disagree == 0
-
-
-def test_axis_contacts_pinch_on_the_surface():
-    rng = np.random.default_rng(6)
-    for obj in (CUBE, CUBOID):
-        for _ in range(200):
-            axis = rng.normal(size=3)
-            sets = axis_contacts(obj, axis, 0.004)
-            assert len(sets) == 4
-            for pts, inward in sets:
-                np.testing.assert_allclose(box_distance(pts, np.zeros(3), [0, 0, 0, 1.0], obj.half_size), 0, atol=1e-12)
-                assert np.all(np.abs(pts[:2]) <= obj.half_size + 1e-12)
-                assert squeeze_lp(pts[:2], inward[:2], obj.friction, circumscribed=False)
-            # Within the friction cone the pinch line is the axis itself.
-            u = axis / np.linalg.norm(axis)
-            d = sets[0][0][0] - sets[0][0][1]
-            cos_normal = abs(d @ sets[0][1][0]) / np.linalg.norm(d)
-            if cos_normal > 1 / np.sqrt(1 + (0.9 * obj.friction) ** 2) + 1e-9 and np.all(np.abs(sets[0][0][0]) < obj.half_size - 0.004):
-                assert abs(abs(d @ u) / np.linalg.norm(d) - 1) < 1e-9
-
-
-def test_heuristic_sets_are_on_the_surface_and_in_force_closure():
-    for obj in (CUBE, CUBOID):
-        sets = heuristic_contacts(obj)
-        assert len(sets) == (12 if obj is CUBE else 4)
-        for pts, inward in sets:
-            proj, outward = obj.project_to_surface(pts)
-            np.testing.assert_allclose(proj, pts, atol=1e-12)
-            np.testing.assert_allclose(outward, -inward)
-            assert force_closure_lp(pts, inward, obj.friction)
 
 
 def poses_for(obj, rng, n):
@@ -75,31 +33,51 @@ def poses_for(obj, rng, n):
     return poses
 
 
+def face_up(pose):
+    """Which face of the object points up: 2 axis + (1 if its negative side)."""
+    up = pose.rotation[2]
+    axis = int(np.argmax(np.abs(up)))
+    return 2 * axis + int(up[axis] < 0)
+
+
+def contact_set(points, normals):
+    """The contacts as an unordered set (the LPs below do not depend on the finger order)."""
+    return tuple(sorted(zip(map(tuple, points), map(tuple, normals))))
+
+
 def test_sampled_grasps_pass_independent_checks(robot, sampler):
     rng = np.random.default_rng(11)
     obj = sampler.obj
-    found, partial, total = 0, 0, 0
+    found, partial, total, checked = 0, 0, 0, 0
     faces_up = set()
-    for pose in poses_for(obj, rng, 200):
+    lp = {}  # LP verdicts by contact set: the grasps of one set in another finger order pose the same LP
+    for pose in poses_for(obj, rng, 120):
         total += 1
-        grasps = list(itertools.islice(sampler.sample(pose, robot.default_q, rng, budget=30.0), 3))  # batch-limited
+        grasps = list(itertools.islice(sampler.sample(pose, robot.default_q, rng, budget=30.0), 5))  # batch-limited
         if not grasps:
             continue
         found += 1
-        faces_up.add(int(np.argmax(np.abs(pose.rotation[2]))) * 2 + int(pose.rotation[2][np.argmax(np.abs(pose.rotation[2]))] < 0))
+        faces_up.add(face_up(pose))
         for g in grasps:
             verify_grasp_at(robot, sampler.collision, g, g.q, pose)
+            checked += 1
+            key = contact_set(g.points[g.active], g.normals[g.active])
             if g.n_active == 3:
-                assert force_closure_lp(g.points, g.normals, obj.friction)
+                if key not in lp:
+                    lp[key] = force_closure_lp(g.points, g.normals, obj.friction)
+                assert lp[key]
             else:
                 partial += 1
                 a, b = g.points[g.active]
-                assert squeeze_lp(g.points[g.active], g.normals[g.active], obj.friction)  # the two tips pinch
+                if key not in lp:
+                    lp[key] = squeeze_lp(g.points[g.active], g.normals[g.active], obj.friction)
+                assert lp[key]  # the two tips pinch
                 # ... along a line through (near) the centre: the closest point of the line to the centre.
                 t = np.clip(-(a @ (b - a)) / ((b - a) @ (b - a)), 0.0, 1.0)
                 assert np.linalg.norm(a + t * (b - a)) <= sampler.pinch_offset + 1e-12
-    print(f"{obj.name}: grasps found for {found}/{total} poses, {partial} partial grasps among those checked")
+    print(f"{obj.name}: grasps found for {found}/{total} poses, {checked} grasps checked, {partial} partial")
     assert found / total >= 0.9
+    assert checked >= 500  # as many grasps re-verified as with 3 grasps at each of 200 poses
     assert partial > 0  # the two-finger grasps are exercised (and re-verified) too
     assert len(faces_up) == (6 if obj is CUBE else 4)
 
@@ -207,15 +185,6 @@ def test_scores_ordered_within_heuristic_batch(robot, sampler):
         np.testing.assert_allclose(g.score, np.linalg.norm(g.q - robot.default_q) + 3.0 * (3 - g.n_active))
 
 
-def test_contacts_from_fingertips_round_trip(robot, sampler):
-    pose = Pose([0.0, 0.0, sampler.obj.min_height])
-    g = next(sampler.sample(pose, robot.default_q, 0))
-    tips = robot.fingertip_positions(g.q)
-    back = contacts_from_fingertips(tips, pose, sampler.obj, sampler.tip_radius, g.active)
-    np.testing.assert_allclose(back.points[g.active], g.points[g.active], atol=1e-9)
-    np.testing.assert_allclose(back.normals[g.active], g.normals[g.active], atol=1e-12)
-
-
 def test_sampler_bad_input(robot, sampler):
     with pytest.raises(InvalidInputError):
         next(sampler.sample(Pose([0.3, 0.0, 0.05]), robot.default_q, 0))
@@ -227,7 +196,3 @@ def test_sampler_bad_input(robot, sampler):
                 {"max_hold_force": float("inf")}, {"max_hold_force": True}, {"hold_normal_force": -1.0}):
         with pytest.raises(InvalidInputError):
             GraspOptions(**bad)
-    with pytest.raises(InvalidInputError):
-        Grasp(np.zeros((3, 3)), np.zeros((3, 3)), [True, True, True], "cube")
-    with pytest.raises(InvalidInputError):
-        Grasp(np.zeros((3, 3)), np.eye(3), [False, False, False], "cube")

@@ -1,0 +1,139 @@
+"""The sweep runner: rows that depend only on the episodes (not on the jobs, the backend or the order), resume
+after an interruption, errors recorded as rows."""
+
+import json
+
+import pytest
+
+from rrc_opt import InvalidInputError
+from rrc_opt.evaluation import (
+    ROW_FIELDS,
+    WALL_FIELDS,
+    EpisodeSpec,
+    episode_problem,
+    read_rows,
+    row_key,
+    run_sweep,
+    summarise,
+    sweep_specs,
+    write_summary,
+)
+from rrc_opt.evaluation import sweep as sweep_module
+
+# Short episodes: planning, the approach and the first part of the carry.
+SHORT = dict(duration=2.5)
+VARIANTS = {"default": {}, "rrt_only": {"plan.mode": "rrt_only"}}
+
+
+def _specs():
+    return sweep_specs(["cube"], [2], 2, VARIANTS, **SHORT)
+
+
+def _machine_free(rows):
+    return sorted((tuple((k, json.dumps(r[k], sort_keys=True)) for k in ROW_FIELDS if k not in WALL_FIELDS)
+                   for r in rows))
+
+
+def test_problem_of_an_episode_is_fixed_by_its_cell_and_index():
+    a = episode_problem("cube", 3, 5)
+    b = episode_problem("cube", 3, 5)
+    c = episode_problem("cube", 3, 6)
+    assert a[0].object_pose == b[0].object_pose and a[1].pose == b[1].pose
+    assert a[0].object_pose != c[0].object_pose
+    assert episode_problem("cuboid", 3, 5)[1].obj.name == "cuboid"
+    for bad in (("ball", 1, 0), ("cube", 5, 0), ("cube", 1, -1), ("cube", True, 0)):
+        with pytest.raises(InvalidInputError):
+            episode_problem(*bad)
+
+
+def test_specs_are_checked_before_anything_runs():
+    with pytest.raises(InvalidInputError):
+        sweep_specs(["cube"], [2], 1, {"bad": {"plan.no_such_option": 1}})
+    with pytest.raises(InvalidInputError):
+        sweep_specs(["cube"], [2], 1, {"bad": {"plan.mode": "sideways"}})
+    with pytest.raises(InvalidInputError):
+        sweep_specs(["sphere"], [2], 1, VARIANTS)
+    with pytest.raises(InvalidInputError):
+        sweep_specs(["cube"], [0], 1, VARIANTS)
+    assert len(sweep_specs(["cube", "cuboid"], [1, 4], 3, VARIANTS)) == 2 * 2 * 3 * 2
+
+
+@pytest.fixture(scope="module")
+def serial(tmp_path_factory):
+    out = tmp_path_factory.mktemp("serial")
+    return run_sweep(_specs(), out, jobs=1), out
+
+
+def test_rows_have_every_field_and_the_same_episode_twice_is_identical(serial, tmp_path):
+    rows, _ = serial
+    assert len(rows) == 4 and all(r["status"] == "ok" for r in rows)
+    assert all(tuple(r) == ROW_FIELDS for r in rows)
+    again = run_sweep(_specs()[:1], tmp_path, jobs=1)
+    first = next(r for r in rows if row_key(r) == row_key(again[0]))
+    assert _machine_free([first]) == _machine_free(again)  # the reward bit for bit
+
+
+def test_two_jobs_give_the_rows_of_one(serial, tmp_path):
+    rows, _ = serial
+    assert _machine_free(run_sweep(_specs(), tmp_path, jobs=2)) == _machine_free(rows)
+
+
+def test_ray_gives_the_rows_of_the_pool(serial, tmp_path):
+    pytest.importorskip("ray")
+    import ray
+
+    rows, _ = serial
+    try:
+        out = run_sweep(_specs(), tmp_path, jobs=2, backend="ray")
+    finally:
+        ray.shutdown()
+    assert _machine_free(out) == _machine_free(rows)
+
+
+def test_an_interrupted_sweep_resumes_with_every_episode_once(serial, tmp_path, monkeypatch):
+    rows, _ = serial
+    real = sweep_module.run_episode
+    calls = []
+
+    def interrupt_on_third(spec):
+        calls.append(spec)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real(spec)
+
+    monkeypatch.setattr(sweep_module, "run_episode", interrupt_on_third)
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(_specs(), tmp_path, jobs=1)
+    assert len(read_rows(tmp_path / "episodes.jsonl")) == 2  # what finished is kept
+    monkeypatch.setattr(sweep_module, "run_episode", real)
+    with pytest.raises(InvalidInputError):  # nothing is overwritten without resume
+        run_sweep(_specs(), tmp_path, jobs=1)
+    out = run_sweep(_specs(), tmp_path, jobs=1, resume=True)
+    assert sorted(map(row_key, out)) == sorted(map(row_key, rows))  # every episode exactly once
+    assert _machine_free(out) == _machine_free(rows)
+
+
+def test_an_episode_that_raises_is_a_row_with_its_error(tmp_path, monkeypatch):
+    def broken(*args, **kwargs):
+        raise RuntimeError("solver exploded")
+
+    monkeypatch.setattr(sweep_module, "plan_and_execute", broken)
+    rows = run_sweep([EpisodeSpec("cube", 2, 0, duration=1.0), EpisodeSpec("cube", 2, 1, duration=1.0)], tmp_path,
+                     jobs=1)
+    assert [r["status"] for r in rows] == ["error", "error"]
+    assert all("RuntimeError: solver exploded" in r["error"] and r["reward"] is None for r in rows)
+    entry = summarise(rows)[0]
+    assert entry["episodes"] == 2 and entry["errors"] == 2 and entry["reward_mean"] is None
+
+
+def test_summary_figures_are_those_of_the_rows(serial):
+    rows, out = serial
+    entries = write_summary(rows, out, "rrc-opt eval ...")
+    assert {(e["variant"], e["episodes"]) for e in entries} == {("default", 2), ("rrt_only", 2)}
+    for e in entries:
+        mine = [r for r in rows if r["variant"] == e["variant"]]
+        assert e["reward_mean"] == pytest.approx(sum(r["reward"] for r in mine) / 2)
+        assert e["drops_mean"] == pytest.approx(sum(r["drops"] for r in mine) / 2)
+    text = (out / "summary.md").read_text()
+    assert "rrc-opt eval ..." in text and "| cube | 2 | default | 2 |" in text
+    assert json.loads((out / "summary.json").read_text())["cells"] == entries
