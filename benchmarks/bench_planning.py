@@ -38,7 +38,8 @@ def run(n: int) -> dict:
             for level, pitch in cases:
                 recs = []
                 for k, (state, goal) in enumerate(problems(obj, level, n, pitch_align=pitch)):
-                    opts = PlanOptions(seed=k, rrt=RRTOptions(planner=variant), mode="rrt_only", timing=None)
+                    opts = PlanOptions(seed=k, rrt=RRTOptions(planner=variant), mode="rrt_only", timing=None,
+                                       clock="wall")
                     plan = planner.plan(state, goal, options=opts)
                     recs.append((plan.found, plan.cost, plan.stats.time_total, plan.stats.nodes,
                                  plan.stats.checks, plan.stats.grasps_tried, plan.follow_up is not None))
