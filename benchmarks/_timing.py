@@ -21,8 +21,8 @@ def time_call(fn, number: int, repeats: int = 7) -> dict:
         for _ in range(number):
             fn()
         per_call.append((time.perf_counter() - t0) / number * 1e6)
-    return {"median_us": float(np.median(per_call)), "min_us": float(np.min(per_call)), "max_us": float(np.max(per_call)),
-            "repeats": repeats, "calls_per_repeat": number}
+    return {"median_us": float(np.median(per_call)), "min_us": float(np.min(per_call)),
+            "max_us": float(np.max(per_call)), "repeats": repeats, "calls_per_repeat": number}
 
 
 def machine() -> dict:

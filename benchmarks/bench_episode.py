@@ -1,74 +1,64 @@
-"""Episode benchmark: full RRC episodes on the MuJoCo simulation with :func:`rrc_opt.plan_and_execute`.
+"""Episode benchmark: full RRC episodes on the MuJoCo simulation, through the sweep runner.
 
-For each object and level, runs N episodes from seeded random starts (object
-anywhere on the floor, random face up and yaw; fingers at the default
-configuration) and prints and saves (benchmarks/results/bench_episode.json)
-the median reward, the median and best final cost, the share of episodes that
-end within 0.02 of the goal (RRC cost; about 4 mm at levels 1-3), plans and
-drops per episode, and the wall time per episode (planning and simulation).
-Planning time runs on the simulated clock (the robot holds still meanwhile).
+Runs ``rrc_opt.evaluation.run_sweep`` over both objects, levels 1-4 and N seeded episodes per cell (episode i
+of a cell always has the same start and goal, :func:`rrc_opt.evaluation.episode_problem`), for the default
+options or the named variants, in a pool of JOBS processes; prints the summary table (reward mean ± std and
+median, share ending within 0.02 of the goal, median time to first reach it, drops and plans per episode)
+and the wall time per episode, and saves them to benchmarks/results/bench_episode.json (the rows stay in
+benchmarks/results/episodes/<name>/episodes.jsonl, so an interrupted run resumes).
 
-Usage: python benchmarks/bench_episode.py [N] [duration_s]   (default 5 episodes of 120 s)
+Usage: python benchmarks/bench_episode.py [N] [duration_s] [--variants a,b|ablations] [--jobs J] [--name NAME]
+(default 20 episodes of 120 s, the default options, all cores)
 """
 
 from __future__ import annotations
 
+import argparse
+import os
 import sys
 import time
 
 import numpy as np
-from _timing import print_table, save
+from _timing import RESULTS, save
 
-from rrc_opt import State, TriFinger, evaluate_state, sample_goal, sample_initial_pose
-from rrc_opt.control.episode import EpisodeOptions, plan_and_execute
-from rrc_opt.model.mujoco_scene import build_scene
-from rrc_opt.planning import PlanOptions, planner_for
-
-REACHED = 0.02
+from rrc_opt.evaluation import ABLATIONS, VARIANTS, run_sweep, summary_markdown, sweep_specs, write_summary
 
 
 def main() -> None:
-    n = int(sys.argv[1]) if len(sys.argv) > 1 else 5
-    duration = float(sys.argv[2]) if len(sys.argv) > 2 else 120.0
+    parser = argparse.ArgumentParser()
+    parser.add_argument("episodes", nargs="?", type=int, default=20)
+    parser.add_argument("duration", nargs="?", type=float, default=120.0)
+    parser.add_argument("--variants", default="default")
+    parser.add_argument("--objects", default="cube,cuboid")
+    parser.add_argument("--levels", default="1,2,3,4")
+    parser.add_argument("--jobs", type=int, default=os.cpu_count())
+    parser.add_argument("--name", default=None, help="results folder name (default: from the variants)")
+    args = parser.parse_args()
+    names = list(ABLATIONS) if args.variants == "ablations" else args.variants.split(",")
+    variants = {n: VARIANTS[n] for n in names}
+    specs = sweep_specs(args.objects.split(","), [int(v) for v in args.levels.split(",")], args.episodes, variants,
+                        args.duration)
+    name = args.name or args.variants.replace(",", "+")
+    out = RESULTS / "episodes" / name
     t0 = time.perf_counter()
-    q0 = TriFinger.load().default_q
-    results, rows = {}, []
-    for obj in ("cube", "cuboid"):
-        scene = build_scene(obj)
-        planner_for(obj).prepare()
-        for level in (1, 2, 3, 4):
-            recs = []
-            for seed in range(n):
-                rng = np.random.default_rng(1000 + seed)
-                start = sample_initial_pose(obj, rng)
-                goal = sample_goal(level, obj, rng)
-                opts = EpisodeOptions(duration=duration, plan=PlanOptions(seed=seed))
-                res = plan_and_execute(State(q0, np.zeros(9), start, obj), goal, options=opts, sim=scene)
-                recs.append({"seed": seed, "reward": res.reward, "final_cost": res.final_cost,
-                             "initial_cost": evaluate_state(goal, start), "plans": len(res.plans), "drops": res.drops,
-                             "wall_planning": res.wall_time["planning"], "wall_total": res.wall_time["total"]})
-            get = lambda key: np.array([r[key] for r in recs])  # noqa: E731
-            entry = {
-                "episodes": n, "duration_s": duration,
-                "reward_median": float(np.median(get("reward"))),
-                "reward_if_held_at_start_median": float(np.median(-get("initial_cost") * duration * 1000)),
-                "final_cost_median": float(np.median(get("final_cost"))),
-                "final_cost_min": float(np.min(get("final_cost"))),
-                f"share_final_cost_le_{REACHED}": float(np.mean(get("final_cost") <= REACHED)),
-                "plans_mean": float(np.mean(get("plans"))), "drops_mean": float(np.mean(get("drops"))),
-                "wall_s_median": float(np.median(get("wall_total"))),
-                "wall_planning_s_median": float(np.median(get("wall_planning"))),
-                "per_episode": recs,
-            }
-            results[f"{obj}/level{level}"] = entry
-            rows.append((obj, str(level), f"{entry['reward_median']:.0f}", f"{entry['reward_if_held_at_start_median']:.0f}",
-                         f"{entry['final_cost_median']:.4f}", f"{entry[f'share_final_cost_le_{REACHED}']:.2f}",
-                         f"{entry['plans_mean']:.1f}", f"{entry['drops_mean']:.1f}", f"{entry['wall_s_median']:.1f}"))
-            print(*rows[-1], flush=True)
-    print()
-    print_table(rows, ("object", "level", "reward med", "held at start", "final cost med", f"final<={REACHED}",
-                       "plans", "drops", "wall s"))
-    print(f"saved {save('bench_episode', {'results': results, 'wall_time_s': time.perf_counter() - t0})}")
+    done = [0]
+
+    def progress(row: dict) -> None:
+        done[0] += 1
+        print(f"{done[0]}/{len(specs)} {row['object']} l{row['level']} #{row['seed']} {row['variant']}: "
+              f"{row['status']} reward {row['reward']} wall {row['wall_total']:.1f} s", flush=True)
+
+    rows = run_sweep(specs, out, jobs=args.jobs, resume=True, on_row=progress)
+    wall = time.perf_counter() - t0
+    command = "python benchmarks/bench_episode.py " + " ".join(sys.argv[1:])
+    entries = write_summary(rows, out, command)
+    print(summary_markdown(entries, command))
+    per_episode = float(np.median([r["wall_total"] for r in rows]))
+    print(f"{len(rows)} episodes; wall time per episode median {per_episode:.1f} s; this run {wall:.0f} s with "
+          f"{args.jobs} jobs")
+    data = {"cells": entries, "command": command, "wall_time_s": wall, "wall_per_episode_median_s": per_episode,
+            "jobs": args.jobs}
+    print(f"saved {save('bench_episode' if name == 'default' else f'bench_episode_{name}', data)}")
 
 
 if __name__ == "__main__":

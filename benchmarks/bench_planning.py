@@ -62,7 +62,8 @@ def run(n: int) -> dict:
                 label = f"{level}" if pitch is None else f"{level} yaw only"
                 results[f"{obj}/{variant}/level{label.replace(' ', '_')}"] = entry
                 rows.append((obj, variant, label, f"{entry['success_rate']:.2f}", f"{entry['cost_median']:.4f}",
-                             f"{entry['cost_le_0.01']:.2f}", f"{entry['time_ms_median']:.1f}", f"{entry['time_ms_p95']:.1f}",
+                             f"{entry['cost_le_0.01']:.2f}", f"{entry['time_ms_median']:.1f}",
+                             f"{entry['time_ms_p95']:.1f}",
                              f"{entry['nodes_median']:.0f}", f"{entry['checks_median']:.0f}",
                              f"{entry['regrasp_rate']:.2f}"))
                 print(*rows[-1], flush=True)

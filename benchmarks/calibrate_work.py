@@ -28,7 +28,7 @@ from scipy.optimize import nnls
 
 from rrc_opt.clock import WORK_COSTS, WorkCosts
 from rrc_opt.evaluation import episode_problem
-from rrc_opt.planning import PlanOptions, Planner
+from rrc_opt.planning import Planner, PlanOptions
 
 KINDS = [f.name for f in dataclasses.fields(WorkCosts)]
 

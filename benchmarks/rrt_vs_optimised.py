@@ -108,20 +108,24 @@ def main() -> None:
     summary, rows = {}, []
     for name, recs in per.items():
         ok = [r for r in recs if r["found"]]
-        med = lambda key, rs=ok: float(np.median([r[key] for r in rs])) if rs else float("nan")
-        p95 = lambda key, rs=recs: float(np.percentile([r[key] for r in rs], 95)) if rs else float("nan")
+        def med(key, rs=ok):
+            return float(np.median([r[key] for r in rs])) if rs else float("nan")
+        def p95(key, rs=recs):
+            return float(np.percentile([r[key] for r in rs], 95)) if rs else float("nan")
         summary[name] = {
             "success": len(ok) / len(recs),
             **{f"{st}_ms_median": 1e3 * float(np.median([r[st] for r in recs])) for st in STAGES},
             **{f"{st}_ms_p95": 1e3 * p95(st) for st in STAGES},
-            **{f"{key}_median": med(key) for key in ("duration", "jerk_peak", "jerk_rms", "drift", "length_joint", "length_object")},
+            **{f"{key}_median": med(key)
+               for key in ("duration", "jerk_peak", "jerk_rms", "drift", "length_joint", "length_object")},
             "drift_max": float(max(r["drift"] for r in ok)) if ok else float("nan"),
             "produced_by": {p: sum(r["produced_by"] == p for r in recs) for p in ("rrt", "rrt+opt", "opt", "")},
         }
         s = summary[name]
         rows.append((name, f"{s['success']:.2f}", f"{s['time_total_ms_median']:.0f}/{s['time_total_ms_p95']:.0f}",
                      f"{s['time_opt_ms_median']:.0f}", f"{s['time_timing_ms_median']:.0f}",
-                     f"{s['length_joint_median']:.2f}", f"{s['length_object_median']:.3f}", f"{s['duration_median']:.3f}",
+                     f"{s['length_joint_median']:.2f}", f"{s['length_object_median']:.3f}",
+                     f"{s['duration_median']:.3f}",
                      f"{s['jerk_peak_median']:.0f}", f"{s['jerk_rms_median']:.0f}", f"{s['drift_max'] * 1e3:.3f}"))
     # Paired ratios on the problems every variant solved.
     paired = {}
@@ -155,7 +159,8 @@ def main() -> None:
               f"{100 * v['share_targets_attainable']:.0f} % of problems; duration vs the raw path at a fixed rate "
               f"x{v['duration_vs_raw_fixed_rate_median']:.2f} (medians)")
     print(f"jerk metric / jerk floor on the free-end minimum-jerk motion: {check_jerk_floor():.4f}")
-    print(f"saved {save('rrt_vs_optimised', {'summary': summary, 'paired': paired, 'per_problem': per, 'n': n, 'jerk_floor_check': check_jerk_floor()})}")
+    data = {"summary": summary, "paired": paired, "per_problem": per, "n": n, "jerk_floor_check": check_jerk_floor()}
+    print(f"saved {save('rrt_vs_optimised', data)}")
 
 
 if __name__ == "__main__":

@@ -37,6 +37,9 @@ Work = Literal["pose_check", "ik_point", "candidate", "closure", "collision", "h
 class WorkCosts:
     """Modelled cost [s] of one unit of each kind of work (the defaults: :data:`WORK_COSTS`).
 
+    The costs include the Python around each unit (the RRT's nearest-neighbour search in a pose check, the
+    sampler's bookkeeping in a candidate), which is why they exceed the bare library calls.
+
     Attributes:
         pose_check: one object pose held by a grasp: IK of the active fingers and a collision query.
         ik_point: one fingertip position solved by batched IK (the grasp sampler's contact pools).
@@ -49,15 +52,15 @@ class WorkCosts:
         plan: the fixed cost of one run of the planning loop (set-up, goal targets, bookkeeping).
     """
 
-    pose_check: float = 40e-6
-    ik_point: float = 2e-6
-    candidate: float = 10e-6
-    closure: float = 15e-6
-    collision: float = 10e-6
-    hold_force: float = 30e-6
-    opt_iteration: float = 60e-6
-    timing_point: float = 60e-6
-    plan: float = 1e-3
+    pose_check: float = 186e-6
+    ik_point: float = 6.5e-6
+    candidate: float = 26e-6
+    closure: float = 225e-6
+    collision: float = 19e-6
+    hold_force: float = 0.0
+    opt_iteration: float = 292e-6
+    timing_point: float = 0.0
+    plan: float = 22.9e-3
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -67,7 +70,10 @@ class WorkCosts:
 
 
 WORK_COSTS = WorkCosts()
-"""Costs per unit of work on this project's reference machine (2 CPU cores, x86_64)."""
+"""Costs per unit of work on this project's reference machine kind (2 CPU cores, x86_64, Python 3.11), fitted by
+``benchmarks/calibrate_work.py --fit`` (non-negative least squares on 288 plans' wall times, each weighted by
+1 / its wall time). The fit lumps the work it cannot tell apart: the timing stage, which every found plan
+runs once, is in the fixed cost per ``plan``, and the hold-force distributions in the candidates' cost."""
 
 
 class Clock(Protocol):

@@ -13,7 +13,8 @@ from rrc_opt.traj.optimize import OptOptions, TrajectoryOptimizer, resample
 
 def test_resample_keeps_ends_and_spacing(rng):
     P = np.cumsum(rng.uniform(0, 0.01, (20, 3)), axis=0)
-    Q = np.array([se3.slerp(np.array([0, 0, 0, 1.0]), np.array([0, 0, np.sin(0.5), np.cos(0.5)]), t) for t in np.linspace(0, 1, 20)])
+    q1 = np.array([0, 0, np.sin(0.5), np.cos(0.5)])
+    Q = np.array([se3.slerp(np.array([0, 0, 0, 1.0]), q1, t) for t in np.linspace(0, 1, 20)])
     J = rng.normal(size=(20, 9))
     Pn, Qn, Jn = resample(P, Q, J, 16)
     np.testing.assert_allclose(Pn[[0, -1]], P[[0, -1]], atol=1e-12)
@@ -45,7 +46,8 @@ def test_optimised_path_holds_the_grasp_and_smooths(robot, cube_planner):
     assert np.linalg.norm(res.positions[-1] - target[0]) <= 0.002 + 1e-6
     assert se3.rotation_angle(res.quaternions[-1], target[1]) <= 0.03 + 1e-5
     # Smoother than the guess: smaller squared second differences of the joints.
-    acc = lambda J: float(np.sum(np.diff(J, 2, axis=0) ** 2))
+    def acc(J):
+        return float(np.sum(np.diff(J, 2, axis=0) ** 2))
     assert acc(res.joints) < acc(guess[2])
     assert cube_planner.verify_path(cube_planner.sampler(PlanOptions().grasp), g, res.positions, res.quaternions,
                                     res.joints, SLOW_OK.max_joint_step) == ""
@@ -99,15 +101,21 @@ def test_ipopt_failure_is_a_status(robot, cube_planner):
 def test_optimizer_bad_input(robot, cube_planner):
     opt = cube_planner.optimizer(OptOptions())
     g = np.zeros((3, 3))
+    goal = (np.zeros(3), np.array([0, 0, 0, 1.0]))
+
+    def guess(n, P=None):
+        return (np.zeros((n, 3)) if P is None else P), np.tile([0, 0, 0, 1.0], (n, 1)), np.zeros((n, 9))
+
     with pytest.raises(InvalidInputError):
-        opt.solve((np.zeros((2, 3)), np.tile([0, 0, 0, 1.0], (2, 1)), np.zeros((2, 9))), g, [1, 1, 1], (np.zeros(3), np.array([0, 0, 0, 1.0])), "position", 0.01, 0.1)
+        opt.solve(guess(2), g, [1, 1, 1], goal, "position", 0.01, 0.1)
     bad = np.zeros((5, 3))
     bad[2, 1] = np.nan
     with pytest.raises(InvalidInputError):
-        opt.solve((bad, np.tile([0, 0, 0, 1.0], (5, 1)), np.zeros((5, 9))), g, [1, 1, 1], (np.zeros(3), np.array([0, 0, 0, 1.0])), "position", 0.01, 0.1)
+        opt.solve(guess(5, bad), g, [1, 1, 1], goal, "position", 0.01, 0.1)
     with pytest.raises(InvalidInputError):
-        opt.solve((np.zeros((5, 3)), np.tile([0, 0, 0, 1.0], (5, 1)), np.zeros((5, 9))), g, [1, 1, 1], (np.zeros(3), np.array([0, 0, 0, 1.0])), "spin", 0.01, 0.1)
-    for bad_opts in (dict(trust_region=0), dict(max_time=-1), dict(min_knots=2), dict(w_goal=-1), dict(knot_spacing=float("inf"))):
+        opt.solve(guess(5), g, [1, 1, 1], goal, "spin", 0.01, 0.1)
+    for bad_opts in (dict(trust_region=0), dict(max_time=-1), dict(min_knots=2), dict(w_goal=-1),
+                     dict(knot_spacing=float("inf"))):
         with pytest.raises(InvalidInputError):
             OptOptions(**bad_opts)
     with pytest.raises(InvalidInputError):

@@ -44,7 +44,8 @@ def verify_path(robot, planner, plan, state, goal, substeps=4):
         check_path(robot, planner, plan, state, first_goal, info.first_cost, info.first_tolerance, substeps)
         assert plan.cost == plan.follow_up.cost and plan.tolerance == plan.follow_up.tolerance
         _OPTIONS[id(plan.follow_up)] = _OPTIONS[id(plan)]
-        return verify_path(robot, planner, plan.follow_up, State(state.q, np.zeros(9), via, planner.obj), goal, substeps)
+        follow = State(state.q, np.zeros(9), via, planner.obj)
+        return verify_path(robot, planner, plan.follow_up, follow, goal, substeps)
     return check_path(robot, planner, plan, state, goal, plan.cost, plan.tolerance, substeps)
 
 
@@ -165,7 +166,8 @@ def test_regrasp_plans_pass_independent_verification(robot, planner):
             assert f in opts.via_fractions
             expected = state.object_pose.position[:2] + f * (goal.pose.position[:2] - state.object_pose.position[:2])
             # The first plan ends inside its goal region around the via point (position cost <= tolerance).
-            assert np.linalg.norm(plan.set_down_pose.position[:2] - expected) <= 2 * ARENA_RADIUS * 2 * opts.tolerance_max
+            reach = 2 * ARENA_RADIUS * 2 * opts.tolerance_max
+            assert np.linalg.norm(plan.set_down_pose.position[:2] - expected) <= reach
             assert plan.follow_up.trajectory is not None and plan.trajectory is not None
             assert plan.stats.time_total >= plan.stats.regrasp.follow_up.time_total
     assert found >= 3
@@ -180,7 +182,8 @@ def test_same_seed_same_plan(robot, planner):
     assert a.status == b.status
     np.testing.assert_array_equal(a.positions, b.positions)
     np.testing.assert_array_equal(a.joints, b.joints)
-    c = planner.plan(state, goal, options=PlanOptions(budget=20.0, seed=6, rrt=RRTOptions(budget=10.0), optimize=OptOptions(max_time=20.0)))
+    c = planner.plan(state, goal, options=PlanOptions(budget=20.0, seed=6, rrt=RRTOptions(budget=10.0),
+                                                      optimize=OptOptions(max_time=20.0)))
     assert c.status in ("success", "goal_not_reached", "budget_exceeded")
 
 
@@ -279,7 +282,8 @@ def test_options_validation():
                 dict(regrasp="sometimes"), dict(via_fractions=(0.0,)), dict(via_fractions=[0.5]), dict(via_lift=-0.01)):
         with pytest.raises(InvalidInputError):
             PlanOptions(**bad)
-    for bad in (dict(planner="prm"), dict(step_position=-1), dict(goal_bias=2), dict(max_nodes=0), dict(budget=float("nan"))):
+    for bad in (dict(planner="prm"), dict(step_position=-1), dict(goal_bias=2), dict(max_nodes=0),
+                dict(budget=float("nan"))):
         with pytest.raises(InvalidInputError):
             RRTOptions(**bad)
     t = PlanOptions()

@@ -30,8 +30,8 @@ def _specs():
 
 
 def _machine_free(rows):
-    return sorted((tuple((k, json.dumps(r[k], sort_keys=True)) for k in ROW_FIELDS if k not in WALL_FIELDS)
-                   for r in rows))
+    return sorted(tuple((k, json.dumps(r[k], sort_keys=True)) for k in ROW_FIELDS if k not in WALL_FIELDS)
+                   for r in rows)
 
 
 def test_problem_of_an_episode_is_fixed_by_its_cell_and_index():
