@@ -28,8 +28,8 @@ __all__ = ["Clock", "ClockKind", "WorkCosts", "WORK_COSTS", "WorkClock", "WallCl
 ClockKind = Literal["work", "wall"]
 """Which clock a planner's budgets run on."""
 
-Work = Literal["pose_check", "ik_point", "candidate", "closure", "collision", "hold_force", "opt_iteration",
-               "timing_point", "plan"]
+Work = Literal["pose_check", "rrt_step", "rrt_node", "ik_point", "candidate", "closure", "collision",
+               "hold_force", "opt_iteration", "timing_point", "plan"]
 """Units of work the planner charges (see :class:`WorkCosts`)."""
 
 
@@ -42,6 +42,8 @@ class WorkCosts:
 
     Attributes:
         pose_check: one object pose held by a grasp: IK of the active fingers and a collision query.
+        rrt_step: one step of an RRT towards a target (interpolation, the grasp's motion check, the edge).
+        rrt_node: one tree node scanned by the RRT's nearest-neighbour search.
         ik_point: one fingertip position solved by batched IK (the grasp sampler's contact pools).
         candidate: one candidate grasp (contact set and finger assignment) scored by the sampler.
         closure: one force-closure test.
@@ -52,15 +54,17 @@ class WorkCosts:
         plan: the fixed cost of one run of the planning loop (set-up, goal targets, bookkeeping).
     """
 
-    pose_check: float = 186e-6
-    ik_point: float = 6.5e-6
-    candidate: float = 26e-6
-    closure: float = 225e-6
-    collision: float = 19e-6
+    pose_check: float = 175e-6
+    rrt_step: float = 217e-6
+    rrt_node: float = 0.0
+    ik_point: float = 7.5e-6
+    candidate: float = 24e-6
+    closure: float = 234e-6
+    collision: float = 15e-6
     hold_force: float = 0.0
-    opt_iteration: float = 292e-6
+    opt_iteration: float = 298e-6
     timing_point: float = 0.0
-    plan: float = 22.9e-3
+    plan: float = 29.5e-3
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -72,8 +76,10 @@ class WorkCosts:
 WORK_COSTS = WorkCosts()
 """Costs per unit of work on this project's reference machine kind (2 CPU cores, x86_64, Python 3.11), fitted by
 ``benchmarks/calibrate_work.py --fit`` (non-negative least squares on 288 plans' wall times, each weighted by
-1 / its wall time). The fit lumps the work it cannot tell apart: the timing stage, which every found plan
-runs once, is in the fixed cost per ``plan``, and the hold-force distributions in the candidates' cost."""
+1 / its wall time; the model's median over them then lies within 2 % of the measured one). The fit lumps
+the work it cannot tell apart: the timing stage, which every found plan runs once, is in the fixed cost
+per ``plan``; the hold-force distributions in the candidates' cost; the nearest-neighbour scans in the RRT's
+steps."""
 
 
 class Clock(Protocol):

@@ -145,9 +145,17 @@ def rotation_angle(q1: ArrayLike, q2: ArrayLike) -> Array:
     the unit vectors a and b is half the rotation angle): accurate near 0 and pi, where ``2 acos(|a . b|)``
     loses half its digits (1e-8 rad for equal quaternions)."""
     a, b = np.asarray(q1, dtype=float), np.asarray(q2, dtype=float)
+    if a.shape == (4,) and b.shape == (4,):  # the scalar fast path (the RRT's steering)
+        x1, y1, z1, w1 = a.tolist()
+        x2, y2, z2, w2 = b.tolist()
+        if x1 * x2 + y1 * y2 + z1 * z2 + w1 * w2 < 0.0:
+            x2, y2, z2, w2 = -x2, -y2, -z2, -w2
+        d = math.sqrt((x1 - x2) ** 2 + (y1 - y2) ** 2 + (z1 - z2) ** 2 + (w1 - w2) ** 2)
+        s = math.sqrt((x1 + x2) ** 2 + (y1 + y2) ** 2 + (z1 + z2) ** 2 + (w1 + w2) ** 2)
+        return np.asarray(4.0 * math.atan2(d, s))
     b = np.where(np.sum(a * b, axis=-1, keepdims=True) < 0.0, -b, b)
-    d = np.linalg.norm(a - b, axis=-1)
-    s = np.linalg.norm(a + b, axis=-1)
+    d = np.sqrt(np.sum((a - b) ** 2, axis=-1))
+    s = np.sqrt(np.sum((a + b) ** 2, axis=-1))
     return np.asarray(4.0 * np.arctan2(d, s), dtype=float)
 
 
@@ -171,6 +179,23 @@ def slerp(q1: ArrayLike, q2: ArrayLike, t: ArrayLike) -> Array:
     """
     q1, q2 = np.asarray(q1, dtype=float), np.asarray(q2, dtype=float)
     f = np.asarray(t, dtype=float)[..., None]
+    if q1.shape == (4,) and q2.shape == (4,):  # one pair: the weights from one scalar angle
+        c = float(q1 @ q2)
+        if c < 0.0:
+            q2, c = -q2, -c
+        theta = math.acos(min(c, 1.0))
+        sin = math.sin(theta)
+        if f.size == 1:  # one fraction: scalar weights
+            u = float(f.reshape(-1)[0])
+            a1, a2 = (1.0 - u, u) if sin < 1e-6 else (math.sin((1.0 - u) * theta) / sin, math.sin(u * theta) / sin)
+            one = a1 * q1 + a2 * q2
+            one /= math.sqrt(float(one @ one))
+            return one.reshape(f.shape[:-1] + (4,))
+        if sin < 1e-6:
+            out1 = (1.0 - f) * q1 + f * q2
+        else:
+            out1 = (np.sin((1.0 - f) * theta) / sin) * q1 + (np.sin(f * theta) / sin) * q2
+        return np.asarray(out1 / np.sqrt(np.sum(out1 * out1, axis=-1, keepdims=True)), dtype=float)
     dot = np.sum(q1 * q2, axis=-1, keepdims=True)
     q2 = np.where(dot < 0.0, -q2, q2)
     theta = np.arccos(np.clip(np.abs(dot), 0.0, 1.0))
@@ -278,7 +303,8 @@ class Pose:
 # ------------------------------------------------------------------ pose distance
 def distance(p1: ArrayLike, q1: ArrayLike, p2: ArrayLike, q2: ArrayLike) -> float:
     """Pose distance (see the module docstring) between (p1 (3,), q1 (4,)) and (p2, q2)."""
-    dp = float(np.linalg.norm(np.subtract(p1, p2)))
+    d = np.subtract(p1, p2)
+    dp = math.sqrt(float(d @ d))
     return dp / POSITION_SCALE + float(rotation_angle(q1, q2)) / math.pi
 
 
@@ -292,7 +318,7 @@ def interpolate(p1: ArrayLike, q1: ArrayLike, p2: ArrayLike, q2: ArrayLike, t: A
     """Poses at fractions ``t`` (m,) along the segment: positions (m, 3), quaternions (m, 4)."""
     f = np.atleast_1d(np.asarray(t, dtype=float))
     a = np.asarray(p1, dtype=float)
-    P = a + np.multiply.outer(f, np.asarray(p2, dtype=float) - a)
+    P = a + f[:, None] * (np.asarray(p2, dtype=float) - a)
     return P, slerp(q1, q2, f)
 
 

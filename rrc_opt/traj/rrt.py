@@ -257,7 +257,8 @@ def plan_rrt(
     while tree.n < options.max_nodes and checker.clock.now() < deadline:
         it += 1
         tp, tq = (gp, gq) if rng.random() < options.goal_bias else sample(rng)
-        i, _ = _steer(checker, tree, tree.nearest(tp, tq), tp, tq, options, greedy, deadline, cost, tolerance)
+        i, _ = _steer(checker, tree, _nearest(checker, tree, tp, tq), tp, tq, options, greedy, deadline, cost,
+                      tolerance)
         if tree.cost[i] <= tolerance:
             return _result(tree, i, True, checker.checks - checks0, t0, it)
     return _result(tree, tree.best, False, checker.checks - checks0, t0, it)
@@ -273,6 +274,7 @@ def _steer(checker: PoseChecker, tree: _Tree, i: int, tp: Array, tq: Array, opti
     """
     sp, sr = options.step_position, options.step_rotation
     while True:
+        checker.clock.charge("rrt_step")
         p, q = tree.P[i], tree.Q[i]
         k = max(float(np.linalg.norm(tp - p)) / sp, float(geometry.rotation_angle(q, tq)) / sr)
         if k < 1e-9:
@@ -308,12 +310,13 @@ def _birrt(checker: PoseChecker, ta: _Tree, goal: tuple[Array, Array], goal_join
         # Goal bias: steer towards the other tree's newest node.
         tp, tq = (tb.P[tb.n - 1], tb.Q[tb.n - 1]) if rng.random() < options.goal_bias else sample(rng)
         is_start, n0 = ta is start_tree, ta.n
-        i, _ = _steer(checker, ta, ta.nearest(tp, tq), tp, tq, options, True, deadline,
+        i, _ = _steer(checker, ta, _nearest(checker, ta, tp, tq), tp, tq, options, True, deadline,
                       cost if is_start else None, tolerance)
         if is_start and ta.cost[i] <= tolerance:
             return _result(ta, i, True, checker.checks - checks0, t0, it)
         if ta.n > n0:
-            j, met = _steer(checker, tb, tb.nearest(ta.P[i], ta.Q[i]), ta.P[i], ta.Q[i], options, True, deadline)
+            j, met = _steer(checker, tb, _nearest(checker, tb, ta.P[i], ta.Q[i]), ta.P[i], ta.Q[i], options, True,
+                            deadline)
             if met:
                 s, g = (i, j) if is_start else (j, i)
                 sa, sb = (ta, tb) if is_start else (tb, ta)
@@ -323,6 +326,12 @@ def _birrt(checker: PoseChecker, ta: _Tree, goal: tuple[Array, Array], goal_join
                                      checker.checks - checks0, time.perf_counter() - t0, it)
         ta, tb = tb, ta
     return _result(start_tree, start_tree.best, False, checker.checks - checks0, t0, it)
+
+
+def _nearest(checker: PoseChecker, tree: _Tree, p: Array, q: Array) -> int:
+    """The node of ``tree`` nearest (p, q), its scan charged to the checker's clock."""
+    checker.clock.charge("rrt_node", tree.n)
+    return tree.nearest(p, q)
 
 
 def _join(checker: PoseChecker, sa: _Tree, i: int, sb: _Tree, j: int) -> Path | None:
