@@ -122,6 +122,67 @@ def _eval(args: argparse.Namespace) -> int:
     return 0
 
 
+PLOT_HELP = """Draw a sweep's figures from FOLDER/episodes.jsonl as PNG files in FOLDER (or --out DIR), each
+name after --prefix:
+  rewards.png     the reward per variant, box plots, one panel per (object, level) cell;
+  cost.png        the per-step cost over simulated time (log scale, the 0.02 line) of the first --traces
+                  episodes of one cell and variant (--object, --level, --variant; default: the first cell,
+                  variant default), run again (episodes.jsonl holds no traces);
+  trajectory.png  the first of them: the object's position (x, y, z) against the goal's, and its
+                  orientation error, over time.
+--traces 0 draws rewards.png alone."""
+
+RENDER_HELP = """Run one episode and write a video of it, rendered offscreen by MuJoCo: MP4 (--format mp4, needs
+imageio and imageio-ffmpeg) or GIF (--format gif, needs Pillow), or with --frame PATH one PNG of its last
+state. The goal is drawn as a translucent green copy of the object. --camera cameras tiles three views placed
+like the TriFinger platform's cameras side by side (approximately), --camera free shows one view of the arena;
+--width and --height are the size of one view. OpenGL without a display: MUJOCO_GL=egl (the default; Debian
+packages libegl1 libegl-mesa0 libgl1-mesa-dri) or MUJOCO_GL=osmesa (libosmesa6)."""
+
+
+def _plot(args: argparse.Namespace) -> int:
+    from .evaluation.plots import plot_sweep
+
+    handler = logging.StreamHandler(sys.stderr)  # which episodes run again, and re-runs unlike their rows
+    handler.setFormatter(logging.Formatter("  %(message)s"))
+    log = logging.getLogger("rrc_opt.evaluation.plots")
+    log.addHandler(handler)
+    log.setLevel(logging.INFO)
+    try:
+        paths = plot_sweep(args.folder, args.out, obj=args.object, level=args.level, variant=args.variant,
+                           traces=args.traces, base_seed=args.base_seed, duration=args.duration, prefix=args.prefix)
+    finally:
+        log.removeHandler(handler)
+    for path in paths:
+        print(f"wrote {path}")
+    return 0
+
+
+def _render(args: argparse.Namespace) -> int:
+    from .errors import InvalidInputError
+    from .evaluation import VARIANTS, EpisodeSpec, load_variants, parse_override
+    from .evaluation.render import render_episode, render_frame
+
+    known = dict(VARIANTS)
+    if args.variants_file:
+        known.update(load_variants(args.variants_file))
+    if args.variant not in known:
+        raise InvalidInputError(f"unknown variant {args.variant!r}; known: {', '.join(known)}")
+    overrides = {**known[args.variant], **dict(parse_override(text) for text in args.set)}
+    spec = EpisodeSpec(args.object, args.level, args.seed, args.variant, tuple(sorted(overrides.items())),
+                       args.duration, args.base_seed)
+    spec.options()  # bad overrides and durations fail here, before anything runs
+    if args.frame:
+        rec = render_frame(spec, args.frame, width=args.width, height=args.height, camera=args.camera)
+        print(f"wrote {args.frame}: t = {rec.times[-1]:.3f} s, {rec.result}")
+        return 0
+    out = args.out or f"episode.{args.format}"
+    rec = render_episode(spec, out, fps=args.fps, width=args.width, height=args.height, camera=args.camera,
+                         fmt=args.format)
+    print(f"wrote {out}: {len(rec.times)} frames at {args.fps:g} fps, {rec.result}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="rrc-opt", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -149,11 +210,41 @@ def main(argv: list[str] | None = None) -> int:
     ev.add_argument("--base-seed", type=int, default=0, help="seed of the problem sequence")
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
     ev.add_argument("--command-text", help=argparse.SUPPRESS)
+    fmt = argparse.RawDescriptionHelpFormatter
+    pl = sub.add_parser("plot", help="draw a sweep's figures (PNG)", description=PLOT_HELP, formatter_class=fmt)
+    pl.add_argument("folder", help="a sweep's output folder (with episodes.jsonl)")
+    pl.add_argument("--out", help="folder for the PNG files (default: FOLDER)")
+    pl.add_argument("--prefix", default="", help="prefix of the file names")
+    pl.add_argument("--object", choices=["cube", "cuboid"], help="the cell of the traced episodes: object")
+    pl.add_argument("--level", type=int, choices=[1, 2, 3, 4], help="the cell of the traced episodes: level")
+    pl.add_argument("--variant", help="the variant of the traced episodes (default: default)")
+    pl.add_argument("--traces", type=int, default=3, help="episodes to run again for cost.png (0: none)")
+    pl.add_argument("--duration", type=float, help="run them this long [s] (default: as long as in the sweep)")
+    pl.add_argument("--base-seed", type=int, default=0, help="the sweep's seed of the problem sequence")
+    rd = sub.add_parser("render", help="write a video (or a frame) of one episode", description=RENDER_HELP,
+                        formatter_class=fmt)
+    rd.add_argument("--object", choices=["cube", "cuboid"], default="cube")
+    rd.add_argument("--level", type=int, choices=[1, 2, 3, 4], default=4)
+    rd.add_argument("--seed", type=int, default=0, help="the episode's index in its cell (as in a sweep's rows)")
+    rd.add_argument("--variant", default="default", help="a variant name (see eval)")
+    rd.add_argument("--variants-file", help="a TOML or JSON file of named variants")
+    rd.add_argument("--set", action="append", default=[], metavar="PATH=VALUE",
+                    help="an option override, e.g. plan.mode=rrt_only (repeatable)")
+    rd.add_argument("--duration", type=float, default=30.0, help="episode length [s] of simulated time")
+    rd.add_argument("--fps", type=float, default=30.0, help="frames per second of simulated time")
+    rd.add_argument("--width", type=int, default=320, help="width of one view [px]")
+    rd.add_argument("--height", type=int, default=240, help="height of one view [px]")
+    rd.add_argument("--camera", choices=["cameras", "free"], default="cameras",
+                    help="three platform-like views side by side, or one free view")
+    rd.add_argument("--format", choices=["mp4", "gif"], default="mp4")
+    rd.add_argument("--out", help="the video file (default: episode.mp4 or episode.gif)")
+    rd.add_argument("--frame", metavar="PATH", help="write the last state as a PNG instead of a video")
+    rd.add_argument("--base-seed", type=int, default=0, help="seed of the problem sequence")
     args = parser.parse_args(argv)
     from .errors import RrcOptError
 
     try:
-        return _eval(args) if args.command == "eval" else _run(args)
+        return {"run": _run, "eval": _eval, "plot": _plot, "render": _render}[args.command](args)
     except RrcOptError as exc:
         print(f"rrc-opt: error: {exc}", file=sys.stderr)
         return 2

@@ -6,7 +6,7 @@ matching built-in (``ValueError``), so callers can catch either.
 
 from __future__ import annotations
 
-__all__ = ["RrcOptError", "InvalidInputError", "ModelError"]
+__all__ = ["RrcOptError", "InvalidInputError", "ModelError", "MissingDependencyError"]
 
 
 class RrcOptError(Exception):
@@ -22,3 +22,8 @@ class InvalidInputError(RrcOptError, ValueError):
 
 class ModelError(RrcOptError, RuntimeError):
     """The robot description could not be loaded or does not have the expected structure."""
+
+
+class MissingDependencyError(RrcOptError, RuntimeError):
+    """Something optional cannot be done here: a system library (OpenGL for rendering) or an optional Python
+    package (matplotlib, imageio, Pillow, Ray) is missing. The message names what to install."""

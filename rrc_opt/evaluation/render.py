@@ -3,7 +3,8 @@
 An episode runs once on a :class:`RecordingScene`, a :class:`~rrc_opt.model.mujoco_scene.MujocoScene`
 that keeps its ``data.qpos`` at a fixed interval of simulated time (:func:`record_episode`); the frames are
 drawn afterwards from the recorded states (:class:`OffscreenRenderer`), the goal shown as a translucent
-green copy of the object. Recording does not change the episode: its numbers are those of the sweep.
+green copy of the object (at level 4 in the goal's orientation; below, where only the position counts, in the
+object's own). Recording does not change the episode: its numbers are those of the sweep.
 
 Views (``camera``):
 
@@ -22,6 +23,8 @@ when MuJoCo was imported before. A missing library raises :class:`MissingDepende
 
 Files: MP4 (H.264, through ``imageio`` and the ``ffmpeg`` that ``imageio-ffmpeg`` ships), GIF and PNG
 (through Pillow).
+
+The recording itself is :mod:`.recording`'s.
 """
 
 from __future__ import annotations
@@ -41,18 +44,16 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .._checks import as_array
-from ..control.episode import EpisodeResult, plan_and_execute
-from ..errors import InvalidInputError, RrcOptError
-from ..geometry import Pose, quat_to_matrix
-from ..model.mujoco_scene import MujocoScene, build_scene, quat_wxyz_to_xyzw
-from ..model.objects import ObjectSpec
+from ..errors import InvalidInputError, MissingDependencyError
+from ..geometry import quat_to_matrix
+from ..model.mujoco_scene import quat_wxyz_to_xyzw
 from ..task import Goal
-from .problems import episode_problem
+from .recording import Recording, record_episode, recording_scene
 from .sweep import EpisodeSpec
 
-__all__ = ["MissingDependencyError", "RecordingScene", "Recording", "record_episode", "OffscreenRenderer", "View",
-           "platform_views", "FREE_VIEW", "PLATFORM_CAMERAS", "CAMERA_FOVY", "GL_PACKAGES", "gl_backend",
-           "check_gl", "render_frames", "write_video", "write_png", "render_episode", "render_frame"]
+__all__ = ["MissingDependencyError", "OffscreenRenderer", "View", "platform_views", "FREE_VIEW", "PLATFORM_CAMERAS",
+           "CAMERA_FOVY", "GL_PACKAGES", "gl_backend", "check_gl", "render_frames", "write_video", "write_png",
+           "render_episode", "render_frame"]
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
@@ -81,127 +82,11 @@ CAMERA_TARGET = (0.0, 0.0, 0.03)
 """The point [m] every view looks at: just above the arena centre."""
 GOAL_RGBA = (0.1, 0.8, 0.2, 0.35)
 """Colour and opacity of the goal's translucent copy of the object."""
+GOAL_SCALE = 1.03
+"""Size of the goal's copy relative to the object: a little larger, so that the object at the goal shows
+inside it rather than flickering through it."""
 
 
-class MissingDependencyError(RrcOptError, RuntimeError):
-    """A figure or a video cannot be made here: a system library (OpenGL) or an optional Python package
-    (matplotlib, imageio, Pillow) is missing. The message names what to install."""
-
-
-# ------------------------------------------------------------------ recording
-class RecordingScene(MujocoScene):
-    """A :class:`~rrc_opt.model.mujoco_scene.MujocoScene` that keeps ``data.qpos`` every ``interval`` seconds
-    of simulated time, from the last :meth:`reset` on (the state after the reset included).
-
-    Frame ``k`` is the state after step ``round(k * interval / timestep)``. Attributes: ``interval`` [s];
-    :attr:`times` (m,) [s] and :attr:`qpos` (m, nq) of the kept states.
-    """
-
-    def __init__(self, model: Any, obj: ObjectSpec, interval: float) -> None:
-        super().__init__(model, obj)
-        if not np.isfinite(interval) or interval <= 0.0:
-            raise InvalidInputError(f"interval must be a number > 0 [s], got {interval!r}")
-        self.interval = float(interval)
-        self._steps = 0
-        self._kept = 0
-        self._times: list[float] = []
-        self._qpos: list[Array] = []
-
-    def _keep(self) -> None:
-        self._times.append(self._steps * float(self.model.opt.timestep))
-        self._qpos.append(np.array(self.data.qpos, dtype=float))
-        self._kept += 1
-
-    def _next_step(self) -> int:
-        return int(round(self._kept * self.interval / float(self.model.opt.timestep)))
-
-    def reset(self, q: ArrayLike, dq: ArrayLike | None = None, object_pose: Pose | None = None) -> None:
-        """:meth:`MujocoScene.reset <rrc_opt.model.mujoco_scene.MujocoScene.reset>`, then the record starts
-        anew with the reset state."""
-        super().reset(q, dq, object_pose)
-        self._steps = self._kept = 0
-        self._times, self._qpos = [], []
-        self._keep()
-
-    def step(self, n: int = 1) -> None:
-        """:meth:`MujocoScene.step <rrc_opt.model.mujoco_scene.MujocoScene.step>`, keeping the state when a
-        kept time is reached."""
-        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-            raise InvalidInputError(f"n must be a positive integer, got {n!r}")
-        for _ in range(int(n)):
-            super().step()
-            self._steps += 1
-            if self._steps >= self._next_step():
-                self._keep()
-
-    @property
-    def object_qpos_address(self) -> int:
-        """Address of the object's free joint in ``data.qpos`` (position (3,), then (w, x, y, z))."""
-        return int(self.model.jnt_qposadr[self.model.joint("object_joint").id])
-
-    @property
-    def times(self) -> Array:
-        """(m,) simulated times [s] of the kept states."""
-        return np.array(self._times, dtype=float)
-
-    @property
-    def qpos(self) -> Array:
-        """(m, nq) kept ``data.qpos`` (MuJoCo's layout: object quaternions (w, x, y, z))."""
-        return np.array(self._qpos, dtype=float).reshape(-1, int(self.model.nq))
-
-
-@dataclass(frozen=True)
-class Recording:
-    """One recorded episode.
-
-    Attributes:
-        spec: the episode. goal: its goal. result: the :class:`~rrc_opt.control.episode.EpisodeResult`.
-        scene: the :class:`RecordingScene` it ran on (its model renders the frames).
-        times: (m,) simulated times [s]. qpos: (m, nq) MuJoCo states at those times.
-    """
-
-    spec: EpisodeSpec
-    goal: Goal
-    result: EpisodeResult
-    scene: RecordingScene
-    times: Array
-    qpos: Array
-
-    @property
-    def object_positions(self) -> Array:
-        """(m, 3) object centre positions [m], world frame."""
-        a = self.scene.object_qpos_address
-        return self.qpos[:, a : a + 3].copy()
-
-    @property
-    def object_orientations(self) -> Array:
-        """(m, 4) object orientations (x, y, z, w)."""
-        a = self.scene.object_qpos_address
-        return np.array([quat_wxyz_to_xyzw(q) for q in self.qpos[:, a + 3 : a + 7]]).reshape(-1, 4)
-
-
-def recording_scene(obj: str, interval: float) -> RecordingScene:
-    """A freshly built scene of ``obj`` (:func:`~rrc_opt.model.mujoco_scene.build_scene`) that records every
-    ``interval`` seconds."""
-    base = build_scene(obj)
-    return RecordingScene(base.model, base.obj, interval)
-
-
-def record_episode(spec: EpisodeSpec, interval: float = 0.01, scene: RecordingScene | None = None) -> Recording:
-    """Run the episode ``spec`` as the sweep runs it (:func:`~rrc_opt.evaluation.run_episode`), keeping the
-    state every ``interval`` [s] of simulated time (and the start and the end). ``scene``: a
-    :class:`RecordingScene` of the spec's object to run on (default: a new one)."""
-    sim = recording_scene(spec.obj, interval) if scene is None else scene
-    state, goal = episode_problem(spec.obj, spec.level, spec.index, spec.base_seed)
-    result = plan_and_execute(state, goal, options=spec.options(), sim=sim)
-    times, qpos = sim.times, sim.qpos
-    if times[-1] < result.steps * float(sim.model.opt.timestep) - 1e-12:  # the end state as well
-        times = np.append(times, result.steps * float(sim.model.opt.timestep))
-        qpos = np.vstack([qpos, np.array(sim.data.qpos, dtype=float)])
-    return Recording(spec, goal, result, sim, times, qpos)
-
-
-# ------------------------------------------------------------------ OpenGL
 def gl_backend() -> str:
     """The OpenGL backend: ``MUJOCO_GL`` (set to ``"egl"`` when unset). Raises
     :class:`~rrc_opt.InvalidInputError` for a value other than ``egl``, ``osmesa`` or ``glfw``."""
@@ -214,10 +99,11 @@ def gl_backend() -> str:
 def _missing(backend: str, why: str) -> MissingDependencyError:
     packages = GL_PACKAGES[backend]
     if packages:
-        hint = f"install the Debian package(s) {' '.join(packages)} (apt-get install {' '.join(packages)})"
+        hint = f"install the Debian package{'s' if len(packages) > 1 else ''}: apt-get install {' '.join(packages)}"
     else:
         hint = "glfw needs a display; set MUJOCO_GL=egl or MUJOCO_GL=osmesa to render without one"
-    return MissingDependencyError(f"offscreen rendering with MUJOCO_GL={backend} is not available: {why}; {hint}")
+    why = why.strip().rstrip(".")
+    return MissingDependencyError(f"offscreen rendering with MUJOCO_GL={backend} is not available ({why}); {hint}")
 
 
 def check_gl(backend: str) -> None:
@@ -306,12 +192,15 @@ class OffscreenRenderer:
         model.vis.global_.offwidth = max(int(model.vis.global_.offwidth), self.width)
         model.vis.global_.offheight = max(int(model.vis.global_.offheight), self.height)
         model.vis.global_.fovy = CAMERA_FOVY
+        light = model.vis.headlight  # the scene has no lights of its own: a brighter headlight
+        light.ambient[:], light.diffuse[:], light.specular[:] = (0.35,) * 3, (0.6,) * 3, (0.2,) * 3
         self._gl: _GLContext | None = _gl_context(self.backend, self.width, self.height)
         self._mjr: Any = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_100)
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._mjr)
         self._scene = mujoco.MjvScene(model, maxgeom=max(1000, 2 * int(model.ngeom) + 10))
         self._option = mujoco.MjvOption()
         self._data = mujoco.MjData(model)
+        self._object_adr = int(model.jnt_qposadr[model.joint("object_joint").id])
         self._rect = mujoco.MjrRect(0, 0, self.width, self.height)
         self._rgb = np.zeros((self.height, self.width, 3), dtype=np.uint8)
 
@@ -326,9 +215,13 @@ class OffscreenRenderer:
         scene = self._scene
         mujoco.mjv_updateScene(self.model, d, self._option, None, view.camera(), mujoco.mjtCatBit.mjCAT_ALL, scene)
         if goal is not None and scene.ngeom < scene.maxgeom:
+            a = self._object_adr
+            # Below level 4 the goal is a position: its copy takes the object's orientation.
+            quat = goal.pose.orientation if goal.level == 4 else quat_wxyz_to_xyzw(d.qpos[a + 3 : a + 7])
             mujoco.mjv_initGeom(scene.geoms[scene.ngeom], type=mujoco.mjtGeom.mjGEOM_BOX,
-                                size=goal.obj.half_size.astype(float), pos=goal.pose.position.astype(float),
-                                mat=quat_to_matrix(goal.pose.orientation).reshape(9), rgba=np.array(GOAL_RGBA))
+                                size=GOAL_SCALE * np.asarray(goal.obj.half_size, dtype=float),
+                                pos=np.asarray(goal.pose.position, dtype=float), mat=quat_to_matrix(quat).reshape(9),
+                                rgba=np.array(GOAL_RGBA))
             scene.ngeom += 1
         mujoco.mjr_render(self._rect, scene, self._mjr)
         mujoco.mjr_readPixels(self._rgb, None, self._rect, self._mjr)
