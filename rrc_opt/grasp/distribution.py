@@ -274,6 +274,13 @@ class WrenchDistributor:
             if status != "infeasible":
                 logger.debug("force QP (%d contacts) ended with %s although NNLS finds it feasible", ka, status)
             return self._failed(float(np.linalg.norm(w)), iters, t_start, status)
+        # Polish: the exact optimum on ProxSuite's active set (one LU solve), where it satisfies the KKT
+        # conditions. More accurate than the iterative answer, and the same to the bit in every process
+        # (ProxSuite's vectorised kernels round differently with the heap's alignment).
+        fqp.remember_active_set()
+        polished = fqp.active_set_solve(b, self.tol)
+        if polished is not None:
+            x = polished
         err = A @ x
         err -= b
         err[3:] *= scale
@@ -288,7 +295,6 @@ class WrenchDistributor:
             return self._failed(w_norm, iters, t_start, "inaccurate")
         fqp.last = (pa.copy(), na)
         fqp.same = (pa.copy(), na_given, scale)
-        fqp.remember_active_set()
         return self._found(fqp, x, rows, res, iters, t_start)
 
     def _solve_same(self, fqp: ForceQP, scale: float, w: Array, rows: Rows | None, t_start: float) -> ForceResult:

@@ -216,7 +216,8 @@ class ForceQP:
         info = qp.results.info
         if info.status == _SOLVED and float(info.pri_res) <= tol:
             self.remember_active_set()
-            return qp.results.x, int(info.iter)
+            polished = self.active_set_solve(b, tol)  # exact on the new active set (see WrenchDistributor)
+            return (qp.results.x if polished is None else polished), int(info.iter)
         return None, int(info.iter)
 
     def remember_active_set(self) -> None:
@@ -232,15 +233,49 @@ class ForceQP:
         self.active = (upper, lower)
         self.kkt = None
 
-    def active_set_solve(self, b: Array, tol: float) -> Array | None:
-        """Minimiser of |x|^2 / 2 with A x = b and the stored active rows at their bounds, or None
-        unless it satisfies the KKT conditions of the full QP (then it is the optimum)."""
+    def active_set_solve(self, b: Array, tol: float, rounds: int = 6) -> Array | None:
+        """Minimiser of |x|^2 / 2 with A x = b and the active rows at their bounds, or None unless it satisfies
+        the KKT conditions of the full QP (then it is the optimum).
+
+        Starts from the stored active set (of the last solution); while the answer breaks a condition, the
+        set is corrected by one row (the multiplier of the wrong sign dropped, else the most violated row
+        added) and solved again, at most ``rounds`` times: a few steps of a primal-dual active-set method.
+        Each set's KKT matrix is factorised once (LAPACK's LU), so the answer is the same to the bit in every
+        process, unlike an iterative solver's."""
         if self.active is None:
             return None
+        for _ in range(rounds + 1):
+            sol = self._kkt_solve(b, tol)
+            if sol is None:
+                return None
+            x, nu = sol
+            cx = self.C @ x
+            wrong = nu * self.nu_sign
+            upper, lower = self.active
+            over, under = cx - self.u_tol, self.l_tol - cx
+            if not ((over > 0).any() or (under > 0).any() or (wrong > tol).any()):
+                return x
+            if (wrong > tol).any():  # a bound that pulls: let it go
+                k = int(np.argmax(wrong))
+                upper = np.delete(upper, k) if k < len(upper) else upper
+                lower = np.delete(lower, k - len(self.active[0])) if k >= len(self.active[0]) else lower
+            elif over.max() >= under.max():  # the most violated row onto its bound
+                upper = np.sort(np.append(upper, int(np.argmax(over))))
+            else:
+                lower = np.sort(np.append(lower, int(np.argmax(under))))
+            self.active = (upper, lower)
+            self.kkt = None
+        return None
+
+    def _kkt_solve(self, b: Array, tol: float) -> tuple[Array, Array] | None:
+        """(x (3 ka,), multipliers of the active rows) of the equality-constrained QP on the stored active
+        set, or None when its KKT matrix is singular (the active rows and A are linearly dependent)."""
+        assert self.active is not None
         upper, lower = self.active
-        act = np.concatenate([upper, lower])
-        nv, ne, na = self.A.shape[1], 6, len(act)
+        nv, ne = self.A.shape[1], 6
         if self.kkt is None:
+            act = np.concatenate([upper, lower])
+            na = len(act)
             K = np.zeros((nv + ne + na, nv + ne + na))
             K[:nv, :nv] = self.H
             K[:nv, nv : nv + ne] = self.A.T
@@ -251,7 +286,7 @@ class ForceQP:
             # LAPACK's LU (getrf) once per active set; getrs per wrench (what scipy.linalg.lu_solve
             # calls, without its argument checks: ~1 us instead of ~9 us on these 20 x 20 systems).
             lu, piv, info = dgetrf(K)
-            if info != 0:  # a zero pivot: the active rows and A are linearly dependent
+            if info != 0:  # a zero pivot
                 self.active = None
                 return None
             self.kkt = (lu, piv)
@@ -264,11 +299,7 @@ class ForceQP:
             self.nu_sign = np.concatenate([-np.ones(len(upper)), np.ones(len(lower))])
         self.kkt_rhs[nv : nv + ne] = b
         sol: Array = dgetrs(*self.kkt, self.kkt_rhs)[0]
-        x = sol[:nv]
-        cx = self.C @ x
-        if (cx > self.u_tol).any() or (cx < self.l_tol).any() or (sol[nv + ne :] * self.nu_sign > tol).any():
-            return None
-        return x
+        return sol[:nv], sol[nv + ne :]
 
     def feasible(self, p: Array, frames: Array, b: Array, scale: float, tol: float) -> bool | None:
         """Exact feasibility test by NNLS: True, False, or None when NNLS fails.
