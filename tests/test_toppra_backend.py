@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from timing_paths import OPTIONS, TAU_MAX, H, HeavyRobot, make_path, object_accelerations, straight_line, torques
 
+from rrc_opt import InvalidInputError
 from rrc_opt import geometry as se3
 from rrc_opt.traj.timing import TimingOptions, fixed_rate_duration, time_parametrize
 from rrc_opt.traj.toppra_backend import make_grid
@@ -146,3 +147,40 @@ def test_toppra_failure_is_a_status(robot):
     assert res.fixed_rate_duration == math.inf
     # Without the torque constraint the same path is fine.
     assert time_parametrize(Q, P, R, HeavyRobot(robot), TimingOptions(use_torque=False)).found
+
+
+def test_zero_holding_torques_time_the_path_as_the_plain_torque_constraint(robot):
+    """The holding-torque constraint (its own a, b, c from inverse dynamics) with a zero offset gives the
+    path velocities of TOPPRA's own joint-torque constraint."""
+    rng = np.random.default_rng(21)
+    Q, P, R = make_path(robot, rng, 30, amp=0.2)
+    opts = TimingOptions(torque_margin=0.3)  # a bound of 0.096 N m that binds on this path
+    plain = time_parametrize(Q, P, R, robot, opts)
+    held = time_parametrize(Q, P, R, robot, opts, hold_torques=np.zeros((len(Q), 9)))
+    assert plain.found and held.found
+    np.testing.assert_allclose(held.trajectory.duration, plain.trajectory.duration, rtol=1e-9)
+
+
+@pytest.mark.parametrize("profile", ["time_optimal", "smooth"])
+def test_holding_torques_are_kept_within_the_bound_at_1khz(robot, profile):
+    """Holding torques that add to gravity leave less torque for the motion: the timed path is slower, and its
+    inverse-dynamics torque plus the holding torque stays within the bound on the 1 kHz samples."""
+    rng = np.random.default_rng(22)
+    Q, P, R = make_path(robot, rng, 30, amp=0.2)
+    opts = TimingOptions(torque_margin=0.15, velocity_limit=10.0, acceleration_limit=200.0,
+                         object_acceleration_limit=50.0, profile=profile)
+    hold = 0.07 * np.sign(np.array([robot.gravity_torques(q) for q in Q]))
+    free = time_parametrize(Q, P, R, robot, opts)
+    held = time_parametrize(Q, P, R, robot, opts, hold_torques=hold)
+    assert free.found and held.found
+    assert held.trajectory.duration > 1.02 * free.trajectory.duration
+    S = held.trajectory.sample(1000.0)
+    knots = np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(Q, axis=0), axis=1))))
+    knots /= knots[-1]
+    path_s = held.trajectory.path_state(S["t"])[0]
+    h = np.stack([np.interp(path_s, knots, hold[:, j]) for j in range(9)], axis=1)
+    tau = torques(robot, S) + h
+    bound = opts.torque_bound(np.array([robot.gravity_torques(q) for q in S["q"]]) + h)
+    assert np.all(np.abs(tau).max(axis=0) <= bound * 1.01)
+    with pytest.raises(InvalidInputError):
+        time_parametrize(Q, P, R, robot, opts, hold_torques=np.zeros((len(Q) - 1, 9)))

@@ -16,7 +16,8 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from ..clock import Clock
-from ..geometry import Pose, interpolate
+from ..geometry import Pose, interpolate, quat_to_matrix
+from ..grasp.distribution import WrenchDistributor
 from ..grasp.grasp import Grasp
 from ..grasp.sampler import GraspSampler
 from ..model.trifinger import TriFinger
@@ -27,6 +28,9 @@ from .result import Plan, PlanStats
 __all__ = ["time_plan", "spline_drift", "densify", "MAX_CONTACT_DRIFT", "DENSIFY_ROUNDS"]
 
 Array = NDArray[np.float64]
+
+GRAVITY_ACCELERATION = 9.81
+"""[m/s^2]."""
 
 MAX_CONTACT_DRIFT = 1e-3
 """Largest fingertip distance [m] from its contact on a timed trajectory before the path is densified."""
@@ -48,7 +52,12 @@ def time_plan(robot: TriFinger, sampler: GraspSampler, plan: Plan, timing: Timin
         stats.time_timing = time.perf_counter() - t
         return plan
     for rounds in range(DENSIFY_ROUNDS + 1):
-        res = time_parametrize(J, P, Q, robot, timing)
+        hold = None
+        if timing.grasp_force is not None and timing.use_torque:
+            hold = holding_torques(robot, grasp, P, Q, J, timing.grasp_force)
+            if clock is not None:
+                clock.charge("hold_force", len(P))
+        res = time_parametrize(J, P, Q, robot, timing, hold)
         if clock is not None:
             clock.charge("timing_point", _grid_points(res, timing))
         if not res.found or res.trajectory is None:
@@ -79,6 +88,27 @@ def time_plan(robot: TriFinger, sampler: GraspSampler, plan: Plan, timing: Timin
         stats.raw_timing_status = raw.status
     stats.time_timing = time.perf_counter() - t
     return dataclasses.replace(plan, **changes)  # type: ignore[arg-type]  # keys are Plan fields
+
+
+def holding_torques(robot: TriFinger, grasp: Grasp, P: Array, Q: Array, J: Array, normal_force: float) -> Array:
+    """(n, 9) joint torques [N m] of the fingertip forces that hold the object still against gravity at each
+    pose of a path (P (n, 3), Q (n, 4), joints J (n, 9)): the least-norm forces in the friction pyramids with
+    at least ``normal_force`` [N] at every active contact, through the fingertip Jacobians. Zero at a pose
+    where no such forces exist."""
+    obj = grasp.obj
+    dist = WrenchDistributor(3, mu=obj.friction, min_normal_force=normal_force)
+    out = np.zeros((len(P), 9))
+    weight = np.array([0.0, 0.0, obj.mass * GRAVITY_ACCELERATION])
+    for i in range(len(P)):
+        R = quat_to_matrix(Q[i])
+        res = dist.solve(grasp.points, grasp.normals, np.concatenate([R.T @ weight, np.zeros(3)]),
+                         active=grasp.active)
+        if not res.found:
+            continue
+        f = res.forces @ R.T  # world frame
+        Jac = robot.fingertip_jacobians(J[i])
+        out[i] = np.einsum("kij,ki->j", Jac, f)
+    return out
 
 
 def _grid_points(res: TimingResult, timing: TimingOptions) -> int:

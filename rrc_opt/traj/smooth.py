@@ -16,6 +16,7 @@ than TOPPRA under the same limits (``profile="smooth"``).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -44,7 +45,8 @@ def min_jerk(u: ArrayLike, T: float) -> tuple[Array, Array, Array]:
     return s, sd, sdd
 
 
-def smooth_duration(q_spline: CubicSpline, p_spline: CubicSpline, robot: RobotDynamics, opts: TimingOptions) -> float:
+def smooth_duration(q_spline: CubicSpline, p_spline: CubicSpline, robot: RobotDynamics, opts: TimingOptions,
+                    hold: Callable[[Array], Array] | None = None) -> float:
     """Smallest duration [s] of the minimum-jerk scaling that keeps the limits of ``opts``.
 
     With ``u = t / T`` the velocities scale as 1/T and the accelerations as 1/T^2;
@@ -57,6 +59,8 @@ def smooth_duration(q_spline: CubicSpline, p_spline: CubicSpline, robot: RobotDy
         q_spline: joints q(s) (9,) [rad]; p_spline: object position p(s) (3,) [m], for s in [0, 1].
         robot: gravity and inverse dynamics (used when ``opts.use_torque``).
         opts: the limits.
+        hold: optional ``hold(s)`` (m,) -> (m, 9), timing-independent joint torques [N m] added to the
+            static torque (see :func:`~rrc_opt.traj.timing.time_parametrize`).
     """
     u = np.linspace(0.0, 1.0, SMOOTH_SAMPLES)
     s, sd, sdd = min_jerk(u, 1.0)
@@ -69,9 +73,10 @@ def smooth_duration(q_spline: CubicSpline, p_spline: CubicSpline, robot: RobotDy
               math.sqrt(float(np.abs(pa).max()) / opts.object_acceleration_limit)]
     if opts.use_torque:
         Q = q_spline(s)
-        g = np.array([robot.gravity_torques(q) for q in Q])
+        grav = np.array([robot.gravity_torques(q) for q in Q])
+        g = grav if hold is None else grav + hold(s)
         tau = opts.torque_bound(g)
-        dyn = np.array([robot.inverse_dynamics(q, vi, ai) for q, vi, ai in zip(Q, v, a)]) - g
+        dyn = np.array([robot.inverse_dynamics(q, vi, ai) for q, vi, ai in zip(Q, v, a)]) - grav
         up, lo = tau - g, tau + g  # need dyn / T^2 <= up and -dyn / T^2 <= lo
         if np.any(up < 0.0) or np.any(lo < 0.0):
             return math.inf

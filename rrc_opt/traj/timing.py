@@ -32,6 +32,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal, Protocol
 
@@ -114,6 +115,10 @@ class TimingOptions:
         grid_points: about how many TOPPRA grid points along the path (>= 2);
             every waypoint is one, so a path with more waypoints gets more.
         use_torque: whether to add the joint-torque constraint.
+        grasp_force: when set, the least normal force [N] each active fingertip squeezes the object with
+            while carrying it (the controller's ``ControlOptions.min_normal_force``): the planner charges the
+            joint torques of the forces that hold the object so, through the fingertip Jacobians, to the
+            torque limits (``hold_torques`` of :func:`time_parametrize`). None: not charged.
         profile: ``"time_optimal"`` (TOPPRA) or ``"smooth"``: the minimum-jerk
             time scaling ``s = 10 u^3 - 15 u^4 + 6 u^5``, ``u = t / T``, with the
             smallest ``T`` that keeps the same limits (closed form, see
@@ -130,8 +135,13 @@ class TimingOptions:
     grid_points: int = 200
     use_torque: bool = True
     profile: Profile = "time_optimal"
+    grasp_force: float | None = None
 
     def __post_init__(self) -> None:
+        gf = self.grasp_force
+        if gf is not None and (isinstance(gf, bool) or not isinstance(gf, (int, float)) or not math.isfinite(gf)
+                               or gf < 0):
+            raise InvalidInputError(f"TimingOptions.grasp_force must be None or finite and >= 0 N, got {gf!r}")
         for name in ("velocity_limit", "acceleration_limit", "torque_margin", "object_acceleration_limit"):
             v = getattr(self, name)
             if (isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating))
@@ -197,7 +207,7 @@ class TimingResult:
 
 
 def time_parametrize(joints: ArrayLike, positions: ArrayLike, quaternions: ArrayLike, robot: RobotDynamics,
-                     options: TimingOptions | None = None) -> TimingResult:
+                     options: TimingOptions | None = None, hold_torques: ArrayLike | None = None) -> TimingResult:
     """Time-optimal (or smooth) rest-to-rest timing of a waypoint path (see the module docstring).
 
     Args:
@@ -206,6 +216,10 @@ def time_parametrize(joints: ArrayLike, positions: ArrayLike, quaternions: Array
         quaternions: (n, 4) unit object quaternions (x, y, z, w) (renormalised).
         robot: a :class:`~rrc_opt.model.trifinger.TriFinger` (joint limits, inverse dynamics).
         options: :class:`TimingOptions` (default: ``TimingOptions()``).
+        hold_torques: optional (n, 9) joint torques [N m] at the waypoints that do not depend on the timing
+            (the fingertip forces that squeeze and hold the object, through the fingertip Jacobians); the
+            torque constraint becomes ``|tau(q, dq, ddq) + hold(s)| <= bound``, ``hold(s)`` linear in ``s``
+            between the waypoints, and they count as static torque in :meth:`TimingOptions.torque_bound`.
 
     Returns:
         A :class:`TimingResult`; a TOPPRA failure is a status, not an exception.
@@ -227,6 +241,7 @@ def time_parametrize(joints: ArrayLike, positions: ArrayLike, quaternions: Array
         k = int(np.argmax(np.abs(norms - 1.0)))
         raise InvalidInputError(f"quaternions must be unit (x, y, z, w); row {k} has norm {norms[k]:.6g}")
     R = R / norms[:, None]
+    H = None if hold_torques is None else as_array(hold_torques, (n, 9), "hold_torques")
 
     # Geometry: drop duplicates, chord-length parameter in [0, 1].
     step = np.linalg.norm(np.diff(Q, axis=0), axis=1)
@@ -243,6 +258,7 @@ def time_parametrize(joints: ArrayLike, positions: ArrayLike, quaternions: Array
 
     q_spline = CubicSpline(knots, Qk, bc_type="natural")
     p_spline = CubicSpline(knots, Pk, bc_type="natural")
+    hold = None if H is None else _linear(knots, H[keep])
 
     def done(traj: Trajectory | None, status: TimingStatus, reason: str = "") -> TimingResult:
         dt = time.perf_counter() - t0
@@ -251,13 +267,13 @@ def time_parametrize(joints: ArrayLike, positions: ArrayLike, quaternions: Array
 
     excess = _limit_excess(q_spline, knots, robot.lower, robot.upper)
     if opts.profile == "smooth":
-        T = smooth_duration(q_spline, p_spline, robot, opts)
+        T = smooth_duration(q_spline, p_spline, robot, opts, hold)
         if not math.isfinite(T):
             return done(None, "smooth_failed", "static torque above the limit")
         traj = Trajectory(q_spline, p_spline, knots, Rk, s_all, smooth_duration=T)
     else:
         grid = make_grid(knots, opts.grid_points)
-        sd, reason = solve_toppra(q_spline, knots, Qk, p_spline, grid, robot, opts)
+        sd, reason = solve_toppra(q_spline, knots, Qk, p_spline, grid, robot, opts, hold)
         if sd is None:
             return done(None, "toppra_failed", reason)
         traj = Trajectory(q_spline, p_spline, knots, Rk, s_all, grid=grid, sd=sd)
@@ -265,6 +281,16 @@ def time_parametrize(joints: ArrayLike, positions: ArrayLike, quaternions: Array
         logger.info("the joint spline leaves the joint limits by %.3g rad", excess)
         return done(traj, "spline_outside_joint_limits", f"the joint spline leaves the limits by {excess:.3g} rad")
     return done(traj, "ok")
+
+
+def _linear(knots: Array, values: Array) -> Callable[[Array], Array]:
+    """``f(s)`` (m,) -> (m, 9): ``values`` (k, 9) at ``knots`` (k,), linear between them."""
+
+    def f(s: Array) -> Array:
+        s = np.asarray(s, dtype=float)
+        return np.stack([np.interp(s, knots, values[:, j]) for j in range(values.shape[1])], axis=-1)
+
+    return f
 
 
 def fixed_rate_duration(joints: ArrayLike, positions: ArrayLike, robot: RobotDynamics | None = None,

@@ -33,6 +33,7 @@ and the constraint classes, subclasses of its ``LinearConstraint``, are built th
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from functools import lru_cache
 from types import ModuleType
 from typing import TYPE_CHECKING, Any
@@ -74,7 +75,8 @@ def make_grid(knots: Array, grid_points: int) -> Array:
 
 
 def solve_toppra(q_spline: CubicSpline, knots: Array, Qk: Array, p_spline: CubicSpline, grid: Array,
-                 robot: RobotDynamics, opts: TimingOptions) -> tuple[Array | None, str]:
+                 robot: RobotDynamics, opts: TimingOptions,
+                 hold: Callable[[Array], Array] | None = None) -> tuple[Array | None, str]:
     """Time-optimal rest-to-rest path velocities on ``grid`` under the limits of ``opts``.
 
     Args:
@@ -84,6 +86,8 @@ def solve_toppra(q_spline: CubicSpline, knots: Array, Qk: Array, p_spline: Cubic
         grid: (N + 1,) grid of ``s`` (:func:`make_grid`).
         robot: inverse dynamics and gravity (used when ``opts.use_torque``).
         opts: the limits.
+        hold: optional ``hold(s)`` (m,) -> (m, 9): timing-independent joint torques [N m] added to the
+            inverse dynamics in the torque constraint (and to the static torque of its bound).
 
     Returns:
         ``(sd (N + 1,) [1/s], "")`` with ``sd >= 0`` and no two consecutive zeros, or ``(None, reason)``
@@ -98,15 +102,20 @@ def solve_toppra(q_spline: CubicSpline, knots: Array, Qk: Array, p_spline: Cubic
         _object_constraint_class()(p_spline, opts.object_acceleration_limit),
     ]
     if opts.use_torque:
-        tau = opts.torque_bound(np.array([robot.gravity_torques(q) for q in q_spline(grid)]))
-        second_order.append(
-            constraint.JointTorqueConstraint(
-                lambda q, v, a: robot.inverse_dynamics(q, v, a),
-                np.stack([-tau, tau], axis=1),
-                np.zeros(9),
-                discretization_scheme=colloc,
+        static = np.array([robot.gravity_torques(q) for q in q_spline(grid)])
+        if hold is None:
+            tau = opts.torque_bound(static)
+            second_order.append(
+                constraint.JointTorqueConstraint(
+                    lambda q, v, a: robot.inverse_dynamics(q, v, a),
+                    np.stack([-tau, tau], axis=1),
+                    np.zeros(9),
+                    discretization_scheme=colloc,
+                )
             )
-        )
+        else:
+            tau = opts.torque_bound(static + hold(grid))
+            second_order.append(_held_torque_class()(q_spline, robot, hold, tau))
     three_point = _three_point_class()
     constraints = [constraint.JointVelocityConstraint(np.full(9, opts.velocity_limit))]
     constraints += [three_point(c) for c in second_order]
@@ -165,6 +174,42 @@ def _object_constraint_class() -> type[Any]:
             return a, b, np.zeros_like(a), self._F, self._g, None, None
 
     return ObjectAccelerationConstraint
+
+
+@lru_cache(maxsize=1)
+def _held_torque_class() -> type[Any]:
+    """The TOPPRA constraint ``|tau(q, q' sd, q' sdd + q'' sd^2) + hold(s)| <= bound`` (class built on first use)."""
+    _toppra()
+    from toppra.constraint import LinearConstraint
+
+    class HeldTorqueConstraint(LinearConstraint):  # type: ignore[misc]  # toppra has no type information
+        """Canonical linear constraint on the joint torques with a timing-independent offset (collocation).
+
+        With ``u = sdd`` and ``x = sd^2``: ``tau = M q' u + (M q'' + C(q, q') q') x + g(q)``, from inverse
+        dynamics as ``a = ID(q, 0, q') - g``, ``b = ID(q, q', q'') - g``, ``c = g + hold(s)``;
+        ``F = [I; -I]``, ``g = bound`` (9 joints, 18 rows).
+        """
+
+        def __init__(self, q_spline: CubicSpline, robot: RobotDynamics, hold: Callable[[Array], Array],
+                     bound: Array) -> None:
+            super().__init__()
+            self._q, self._dq, self._ddq = q_spline, q_spline.derivative(1), q_spline.derivative(2)
+            self._robot, self._hold = robot, hold
+            self.dof = 9
+            self.identical = True
+            self._F = np.vstack((np.eye(9), -np.eye(9)))
+            self._g = np.concatenate([bound, bound])
+            self._format_string = "    Joint torque limits with holding torques\n"
+
+        def compute_constraint_params(self, path: object, gridpoints: Array) -> ConstraintParams:
+            Q, D1, D2 = self._q(gridpoints), self._dq(gridpoints), self._ddq(gridpoints)
+            z = np.zeros(9)
+            c = np.array([self._robot.inverse_dynamics(q, z, z) for q in Q])
+            a = np.array([self._robot.inverse_dynamics(q, z, d1) for q, d1 in zip(Q, D1)]) - c
+            b = np.array([self._robot.inverse_dynamics(q, d1, d2) for q, d1, d2 in zip(Q, D1, D2)]) - c
+            return a, b, c + self._hold(gridpoints), self._F, self._g, None, None
+
+    return HeldTorqueConstraint
 
 
 @lru_cache(maxsize=1)
