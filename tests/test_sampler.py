@@ -196,3 +196,31 @@ def test_sampler_bad_input(robot, sampler):
                 {"max_hold_force": float("inf")}, {"max_hold_force": True}, {"hold_normal_force": -1.0}):
         with pytest.raises(InvalidInputError):
             GraspOptions(**bad)
+
+
+def test_max_hold_torque_keeps_grasps_the_motors_can_hold(robot):
+    """With a cap, every grasp yielded holds the object with joint torques (gravity plus the holding forces'
+    torques, those of the timing stage's holding_torques) within the cap; a tight cap rejects grasps."""
+    from rrc_opt.planning.timing_stage import holding_torques
+
+    pose = Pose([0.02, -0.01, CUBE.min_height])
+    free = GraspSampler(robot, CUBE, GraspOptions(max_batches=3))
+    capped = GraspSampler(robot, CUBE, GraspOptions(max_batches=3, max_hold_torque=0.3))
+    all_grasps = list(free.sample(pose, robot.default_q, 0))
+    kept = list(capped.sample(pose, robot.default_q, 0))
+    assert 0 < len(kept) < len(all_grasps)
+    finite = 0
+    for g in all_grasps:
+        t = free.hold_torque(g, pose, g.q)
+        if not np.isfinite(t):  # no forces hold the object so: a pinch off the centre line
+            assert g.n_active == 2
+            continue
+        finite += 1
+        tau = robot.gravity_torques(g.q) + holding_torques(robot, g, pose.position[None], pose.orientation[None],
+                                                           g.q[None], 1.0)[0]
+        assert t == pytest.approx(float(np.max(np.abs(tau))), abs=1e-9)
+    assert finite >= len(all_grasps) // 2
+    for g in kept:
+        assert capped.hold_torque(g, pose, g.q) <= 0.3
+    with pytest.raises(InvalidInputError):
+        GraspOptions(max_hold_torque=-1.0)

@@ -93,7 +93,12 @@ class GraspOptions:
             check. Grasps near the edge of force closure need internal forces far above the controller's
             ``max_tip_force`` (3 N); checking for 3 N makes such grasps rare but fewer grasps hold at
             both poses, so planning takes longer and regrasps more often.
-        hold_normal_force: least normal force [N] of that test.
+        hold_normal_force: least normal force [N] of that test and of ``max_hold_torque``'s.
+        max_hold_torque: reject grasps whose joint torques, holding the object still against gravity at
+            the start pose and at the goal pose (gravity on the fingers plus the least-norm holding forces,
+            each pushing with at least ``hold_normal_force``, through the fingertip Jacobians), exceed this
+            much [N m] on any joint; None (default): no check. The motors give 0.396 N m: a grasp whose
+            squeeze alone needs about that leaves nothing for moving the object.
         budget: default time budget [s] of one :meth:`GraspSampler.sample` call.
         max_batches: random batches per call at most.
         n_pool: contact points (and as many antipodes) in the pool of contacts each finger reaches at
@@ -110,6 +115,7 @@ class GraspOptions:
     require_force_closure: bool = True
     max_hold_force: float | None = None
     hold_normal_force: float = 1.0
+    max_hold_torque: float | None = None
     budget: float = 1.0
     max_batches: int = 50
     n_pool: int = 128
@@ -128,6 +134,11 @@ class GraspOptions:
             isinstance(cap, bool) or not isinstance(cap, (int, float)) or not (math.isfinite(cap) and cap > 0)
         ):
             raise InvalidInputError(f"max_hold_force must be None or finite and > 0 N, got {self.max_hold_force!r}")
+        cap = self.max_hold_torque
+        if cap is not None and (
+            isinstance(cap, bool) or not isinstance(cap, (int, float)) or not (math.isfinite(cap) and cap > 0)
+        ):
+            raise InvalidInputError(f"max_hold_torque must be None or finite and > 0 N m, got {cap!r}")
         for name in ("partial_penalty", "floor_tolerance", "hold_normal_force"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
@@ -197,6 +208,20 @@ class GraspSampler:
         res = self._distributor.solve(grasp.points, grasp.normals, np.concatenate([weight, np.zeros(3)]),
                                       active=grasp.active)
         return float(np.max(np.linalg.norm(res.forces, axis=1))) if res.found else math.inf
+
+    def hold_torque(self, grasp: Grasp, pose: Pose, q: ArrayLike) -> float:
+        """Largest joint torque [N m] that holds the object still at ``pose`` with the grasp realised by ``q``
+        (9,): gravity on the fingers plus the fingertip forces of :meth:`hold_force` through the fingertip
+        Jacobians; inf when no such forces exist."""
+        weight = pose.rotation.T @ np.array([0.0, 0.0, self.obj.mass * _G])
+        res = self._distributor.solve(grasp.points, grasp.normals, np.concatenate([weight, np.zeros(3)]),
+                                      active=grasp.active)
+        if not res.found:
+            return math.inf
+        qa = self.robot.check_q(q)
+        J = self.robot.fingertip_jacobians(qa)
+        tau = self.robot.gravity_torques(qa) + np.einsum("kij,ki->j", J, res.forces @ pose.rotation.T)
+        return float(np.max(np.abs(tau)))
 
     def reset(self) -> None:
         """Forget the warm starts of the sampler's force problems, so that what it finds next does not depend
@@ -524,14 +549,22 @@ class GraspSampler:
             if self.collision.in_collision(q, pose, allowed=self.allowed_pairs(act)):
                 continue
             grasp = Grasp(points, normals, act, self.obj, self.tip_radius, q, score, source)
+            q_goal = None
             if goal_pose is not None:
                 clock.charge("pose_check")
-                if self.realise(grasp, goal_pose, q) is None:
+                q_goal = self.realise(grasp, goal_pose, q)
+                if q_goal is None:
                     continue
             cap = opts.max_hold_force
             if cap is not None:
                 at_poses = [at for at in (pose, goal_pose) if at is not None]
                 clock.charge("hold_force", len(at_poses))
                 if any(self.hold_force(grasp, at) > cap for at in at_poses):
+                    continue
+            tcap = opts.max_hold_torque
+            if tcap is not None:
+                at = [(pose, q)] + ([] if goal_pose is None or q_goal is None else [(goal_pose, q_goal)])
+                clock.charge("hold_force", len(at))
+                if any(self.hold_torque(grasp, pz, qz) > tcap for pz, qz in at):
                     continue
             yield grasp
