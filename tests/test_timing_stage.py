@@ -62,3 +62,46 @@ def test_holding_torques_are_those_of_least_norm_holding_forces(robot):
         assert low - 1e-6 <= float(np.sum(f * f)) <= high + 1e-6
         checked += 1
     assert checked >= 4
+
+
+def test_timed_trajectories_keep_the_required_wrench_in_the_wrench_space(robot, cube_planner):
+    """With the wrench constraint (a cap of 3 N and a margin of 0.1 N), the wrench the object's timed motion
+    needs, at 1 kHz samples, lies in the grasp's wrench space less the margin (to the discretisation: the
+    acceleration of the timed spline steps at the grid points), on grasps that hold the object at rest with
+    more than that margin; and the constraint never speeds the motion up."""
+    import dataclasses
+
+    from conftest import SLOW_OK
+    from test_planning import problem
+
+    from rrc_opt.grasp import GraspWrenchSpace, required_wrenches
+    from rrc_opt.planning import PlanOptions
+    from rrc_opt.planning.result import PlanStats
+    from rrc_opt.planning.timing_stage import time_plan
+    from rrc_opt.traj.timing import TimingOptions
+
+    base = TimingOptions(object_acceleration_limit=20.0, velocity_limit=6.0, acceleration_limit=80.0)
+    tight = dataclasses.replace(base, wrench_force_cap=3.0, wrench_margin=0.1)
+    checked = 0
+    for seed in range(8):
+        state, goal = problem(cube_planner.obj, 4, seed, robot)
+        plan = cube_planner.plan(state, goal, options=PlanOptions(seed=seed, mode="rrt_only", timing=None,
+                                                                  optimize=SLOW_OK, regrasp="never"))
+        if not plan.found or plan.grasp.n_active != 3:
+            continue
+        g = plan.grasp
+        gws = GraspWrenchSpace.build(g.points, g.normals, CUBE.friction, 3.0, active=g.active)
+        weight = state.object_pose.rotation.T @ [0.0, 0.0, CUBE.mass * 9.81]
+        if float(gws.margin(np.r_[weight, 0.0, 0.0, 0.0])) < 0.2:
+            continue
+        sampler = cube_planner.sampler(PlanOptions().grasp)
+        free = time_plan(robot, sampler, plan, base, False, PlanStats())
+        held = time_plan(robot, sampler, plan, tight, False, PlanStats())
+        if free.trajectory is None or held.trajectory is None:
+            continue
+        S = held.trajectory.sample(1000.0)
+        w = required_wrenches(CUBE.mass, CUBE.inertia, S["positions"], S["quaternions"], 1e-3)
+        assert np.all(gws.margin(w[2:-2]) >= 0.1 - 0.02)
+        assert held.trajectory.duration >= free.trajectory.duration - 1e-9
+        checked += 1
+    assert checked >= 1

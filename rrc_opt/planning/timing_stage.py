@@ -20,8 +20,9 @@ from ..geometry import Pose, interpolate, quat_to_matrix
 from ..grasp.distribution import WrenchDistributor
 from ..grasp.grasp import Grasp
 from ..grasp.sampler import GraspSampler
+from ..grasp.wrench_space import GraspWrenchSpace
 from ..model.trifinger import TriFinger
-from ..traj.timing import DUPLICATE_TOLERANCE, TimingOptions, TimingResult, time_parametrize
+from ..traj.timing import DUPLICATE_TOLERANCE, TimingOptions, TimingResult, WrenchLimits, time_parametrize
 from ..traj.trajectory import Trajectory
 from .result import Plan, PlanStats
 
@@ -51,13 +52,14 @@ def time_plan(robot: TriFinger, sampler: GraspSampler, plan: Plan, timing: Timin
         stats.timing_status = "no_motion"
         stats.time_timing = time.perf_counter() - t
         return plan
+    limits = None if timing.wrench_force_cap is None else wrench_limits(grasp, timing)
     for rounds in range(DENSIFY_ROUNDS + 1):
         hold = None
         if timing.grasp_force is not None and timing.use_torque:
             hold = holding_torques(robot, grasp, P, Q, J, timing.grasp_force)
             if clock is not None:
                 clock.charge("hold_force", len(P))
-        res = time_parametrize(J, P, Q, robot, timing, hold)
+        res = time_parametrize(J, P, Q, robot, timing, hold, limits)
         if clock is not None:
             clock.charge("timing_point", _grid_points(res, timing))
         if not res.found or res.trajectory is None:
@@ -88,6 +90,18 @@ def time_plan(robot: TriFinger, sampler: GraspSampler, plan: Plan, timing: Timin
         stats.raw_timing_status = raw.status
     stats.time_timing = time.perf_counter() - t
     return dataclasses.replace(plan, **changes)  # type: ignore[arg-type]  # keys are Plan fields
+
+
+def wrench_limits(grasp: Grasp, timing: TimingOptions) -> WrenchLimits:
+    """The timing's :class:`~rrc_opt.traj.timing.WrenchLimits` of ``grasp``: its wrench space with fingertip
+    forces in the friction pyramids of the object's friction and at most ``timing.wrench_force_cap``."""
+    obj = grasp.obj
+    cap = timing.wrench_force_cap
+    if cap is None:
+        raise ValueError("the timing options set no fingertip force cap")
+    gws = GraspWrenchSpace.build(grasp.points, grasp.normals, obj.friction, cap, active=grasp.active)
+    return WrenchLimits(gws.A, gws.b, gws.E, gws.scale, obj.mass, np.asarray(obj.inertia, dtype=float),
+                        timing.wrench_margin)
 
 
 def holding_torques(robot: TriFinger, grasp: Grasp, P: Array, Q: Array, J: Array, normal_force: float) -> Array:

@@ -33,7 +33,7 @@ import logging
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal, Protocol
 
 import numpy as np
@@ -59,6 +59,7 @@ __all__ = [
     "PROFILES",
     "DUPLICATE_TOLERANCE",
     "JOINT_LIMIT_TOLERANCE",
+    "WrenchLimits",
 ]
 
 logger = logging.getLogger(__name__)
@@ -119,6 +120,12 @@ class TimingOptions:
             while carrying it (the controller's ``ControlOptions.min_normal_force``): the planner charges the
             joint torques of the forces that hold the object so, through the fingertip Jacobians, to the
             torque limits (``hold_torques`` of :func:`time_parametrize`). None: not charged.
+        wrench_force_cap: when set, the fingertip force cap [N] of the grasp's wrench space: the planner
+            keeps the wrench the object's motion needs (``m (a - g)``, ``I alpha + omega x I omega``) inside
+            the wrench space of the grasp's contacts with forces in their friction pyramids and at most this
+            large (the controller's ``ControlOptions.max_tip_force``), less ``wrench_margin`` [N]. None: no
+            such constraint (time-optimal profile only).
+        wrench_margin: see ``wrench_force_cap`` [N], >= 0.
         profile: ``"time_optimal"`` (TOPPRA) or ``"smooth"``: the minimum-jerk
             time scaling ``s = 10 u^3 - 15 u^4 + 6 u^5``, ``u = t / T``, with the
             smallest ``T`` that keeps the same limits (closed form, see
@@ -136,12 +143,21 @@ class TimingOptions:
     use_torque: bool = True
     profile: Profile = "time_optimal"
     grasp_force: float | None = None
+    wrench_force_cap: float | None = None
+    wrench_margin: float = 0.0
 
     def __post_init__(self) -> None:
         gf = self.grasp_force
         if gf is not None and (isinstance(gf, bool) or not isinstance(gf, (int, float)) or not math.isfinite(gf)
                                or gf < 0):
             raise InvalidInputError(f"TimingOptions.grasp_force must be None or finite and >= 0 N, got {gf!r}")
+        cap = self.wrench_force_cap
+        if cap is not None and (isinstance(cap, bool) or not isinstance(cap, (int, float)) or not math.isfinite(cap)
+                                or cap <= 0):
+            raise InvalidInputError(f"TimingOptions.wrench_force_cap must be None or finite and > 0 N, got {cap!r}")
+        wm = self.wrench_margin
+        if isinstance(wm, bool) or not isinstance(wm, (int, float)) or not math.isfinite(wm) or wm < 0:
+            raise InvalidInputError(f"TimingOptions.wrench_margin must be finite and >= 0 N, got {wm!r}")
         for name in ("velocity_limit", "acceleration_limit", "torque_margin", "object_acceleration_limit"):
             v = getattr(self, name)
             if (isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating))
@@ -206,8 +222,32 @@ class TimingResult:
     reason: str = ""
 
 
+@dataclass(frozen=True, eq=False)
+class WrenchLimits:
+    """A grasp's wrench space for the timing (see :class:`~rrc_opt.grasp.GraspWrenchSpace`): the wrench the
+    object's motion needs (force, torque divided by ``scale``, object frame) must satisfy
+    ``A w <= b - margin`` and ``|E w| <= eq_tol``.
+
+    Attributes:
+        A: (f, 6); b: (f,) [N]; E: (e, 6); scale: torque scale [m]; mass [kg]; inertia: (3, 3) about the
+        centre [kg m^2]; margin: kept free for disturbances [N]; eq_tol: allowance on the unreachable
+        directions [N]; gravity: (3,) [m/s^2], world frame.
+    """
+
+    A: Array
+    b: Array
+    E: Array
+    scale: float
+    mass: float
+    inertia: Array
+    margin: float = 0.0
+    eq_tol: float = 1e-3
+    gravity: Array = field(default_factory=lambda: np.array([0.0, 0.0, -9.81]))
+
+
 def time_parametrize(joints: ArrayLike, positions: ArrayLike, quaternions: ArrayLike, robot: RobotDynamics,
-                     options: TimingOptions | None = None, hold_torques: ArrayLike | None = None) -> TimingResult:
+                     options: TimingOptions | None = None, hold_torques: ArrayLike | None = None,
+                     wrench: WrenchLimits | None = None) -> TimingResult:
     """Time-optimal (or smooth) rest-to-rest timing of a waypoint path (see the module docstring).
 
     Args:
@@ -220,6 +260,8 @@ def time_parametrize(joints: ArrayLike, positions: ArrayLike, quaternions: Array
             (the fingertip forces that squeeze and hold the object, through the fingertip Jacobians); the
             torque constraint becomes ``|tau(q, dq, ddq) + hold(s)| <= bound``, ``hold(s)`` linear in ``s``
             between the waypoints, and they count as static torque in :meth:`TimingOptions.torque_bound`.
+        wrench: optional :class:`WrenchLimits`: the object's required wrench stays in the grasp's wrench
+            space (time-optimal profile only).
 
     Returns:
         A :class:`TimingResult`; a TOPPRA failure is a status, not an exception.
@@ -273,7 +315,7 @@ def time_parametrize(joints: ArrayLike, positions: ArrayLike, quaternions: Array
         traj = Trajectory(q_spline, p_spline, knots, Rk, s_all, smooth_duration=T)
     else:
         grid = make_grid(knots, opts.grid_points)
-        sd, reason = solve_toppra(q_spline, knots, Qk, p_spline, grid, robot, opts, hold)
+        sd, reason = solve_toppra(q_spline, knots, Qk, p_spline, grid, robot, opts, hold, wrench, Rk)
         if sd is None:
             return done(None, "toppra_failed", reason)
         traj = Trajectory(q_spline, p_spline, knots, Rk, s_all, grid=grid, sd=sd)

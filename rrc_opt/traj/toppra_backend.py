@@ -43,7 +43,7 @@ from numpy.typing import NDArray
 from scipy.interpolate import CubicSpline
 
 if TYPE_CHECKING:
-    from .timing import RobotDynamics, TimingOptions
+    from .timing import RobotDynamics, TimingOptions, WrenchLimits
 
 __all__ = ["make_grid", "solve_toppra"]
 
@@ -76,7 +76,8 @@ def make_grid(knots: Array, grid_points: int) -> Array:
 
 def solve_toppra(q_spline: CubicSpline, knots: Array, Qk: Array, p_spline: CubicSpline, grid: Array,
                  robot: RobotDynamics, opts: TimingOptions,
-                 hold: Callable[[Array], Array] | None = None) -> tuple[Array | None, str]:
+                 hold: Callable[[Array], Array] | None = None, wrench: WrenchLimits | None = None,
+                 quaternions: Array | None = None) -> tuple[Array | None, str]:
     """Time-optimal rest-to-rest path velocities on ``grid`` under the limits of ``opts``.
 
     Args:
@@ -88,6 +89,9 @@ def solve_toppra(q_spline: CubicSpline, knots: Array, Qk: Array, p_spline: Cubic
         opts: the limits.
         hold: optional ``hold(s)`` (m,) -> (m, 9): timing-independent joint torques [N m] added to the
             inverse dynamics in the torque constraint (and to the static torque of its bound).
+        wrench: optional :class:`~rrc_opt.traj.timing.WrenchLimits`: the wrench the object's motion needs
+            (object frame) must lie in the grasp's wrench space, with a margin; needs ``quaternions``, the
+            object's orientations (k, 4) at the knots.
 
     Returns:
         ``(sd (N + 1,) [1/s], "")`` with ``sd >= 0`` and no two consecutive zeros, or ``(None, reason)``
@@ -116,6 +120,10 @@ def solve_toppra(q_spline: CubicSpline, knots: Array, Qk: Array, p_spline: Cubic
         else:
             tau = opts.torque_bound(static + hold(grid))
             second_order.append(_held_torque_class()(q_spline, robot, hold, tau))
+    if wrench is not None:
+        if quaternions is None:
+            raise ValueError("the wrench constraint needs the object's orientations at the knots")
+        second_order.append(_wrench_class()(p_spline, knots, quaternions, wrench))
     three_point = _three_point_class()
     constraints = [constraint.JointVelocityConstraint(np.full(9, opts.velocity_limit))]
     constraints += [three_point(c) for c in second_order]
@@ -210,6 +218,52 @@ def _held_torque_class() -> type[Any]:
             return a, b, c + self._hold(gridpoints), self._F, self._g, None, None
 
     return HeldTorqueConstraint
+
+
+@lru_cache(maxsize=1)
+def _wrench_class() -> type[Any]:
+    """The TOPPRA constraint: the object's required wrench in the grasp wrench space (class built on first use)."""
+    _toppra()
+    from toppra.constraint import LinearConstraint
+
+    from ..geometry import quat_conjugate, quat_log, quat_multiply, quat_to_matrix, slerp
+
+    class WrenchConstraint(LinearConstraint):  # type: ignore[misc]  # toppra has no type information
+        """Canonical linear constraint ``A w <= b - margin``, ``|E w| <= eq_tol`` on the wrench ``w`` (object
+        frame, torque scaled) the motion needs: with ``u = sdd``, ``x = sd^2``, the force
+        ``m R^T (p' u + p'' x - g)`` and the torque ``I w_o u + (w_o x I w_o) x``, ``w_o`` the body
+        angular velocity per unit ``s`` (constant on each slerp segment between knots)."""
+
+        def __init__(self, p_spline: CubicSpline, knots: Array, Qk: Array, limits: WrenchLimits) -> None:
+            super().__init__()
+            self._dp, self._ddp = p_spline.derivative(1), p_spline.derivative(2)
+            self._knots, self._Q, self._lim = knots, Qk, limits
+            rel = quat_multiply(quat_conjugate(Qk[:-1]), Qk[1:])
+            self._w = quat_log(rel) / np.diff(knots)[:, None]  # body rotation per unit s, per segment
+            E = limits.E
+            self.dof = 6
+            self.identical = True
+            self._F = np.vstack([limits.A, E, -E])
+            self._g = np.concatenate([limits.b - limits.margin, np.full(2 * len(E), limits.eq_tol)])
+            self._format_string = "    Object wrench in the grasp wrench space\n"
+
+        def compute_constraint_params(self, path: object, gridpoints: Array) -> ConstraintParams:
+            s = np.asarray(gridpoints, dtype=float)
+            k = np.clip(np.searchsorted(self._knots, s, side="right") - 1, 0, len(self._knots) - 2)
+            f = (s - self._knots[k]) / (self._knots[k + 1] - self._knots[k])
+            lim = self._lim
+            I = lim.inertia
+            dp, ddp = self._dp(s), self._ddp(s)
+            a, b, c = np.zeros((len(s), 6)), np.zeros((len(s), 6)), np.zeros((len(s), 6))
+            for i in range(len(s)):
+                R = quat_to_matrix(slerp(self._Q[k[i]], self._Q[k[i] + 1], f[i]))
+                w = self._w[k[i]]
+                a[i, :3], b[i, :3] = lim.mass * (R.T @ dp[i]), lim.mass * (R.T @ ddp[i])
+                c[i, :3] = -lim.mass * (R.T @ lim.gravity)
+                a[i, 3:], b[i, 3:] = I @ w / lim.scale, np.cross(w, I @ w) / lim.scale
+            return a, b, c, self._F, self._g, None, None
+
+    return WrenchConstraint
 
 
 @lru_cache(maxsize=1)
