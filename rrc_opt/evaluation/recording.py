@@ -38,12 +38,12 @@ class RecordingScene(MujocoScene):
         self.interval = positive(interval, "interval [s]")
         self._steps = 0
         self._kept = 0
-        self._times: list[float] = []
-        self._qpos: list[Array] = []
+        self._kept_times: list[float] = []
+        self._kept_qpos: list[Array] = []
 
     def _keep(self) -> None:
-        self._times.append(self._steps * float(self.model.opt.timestep))
-        self._qpos.append(np.array(self.data.qpos, dtype=float))
+        self._kept_times.append(self._steps * float(self.model.opt.timestep))
+        self._kept_qpos.append(np.array(self.data.qpos, dtype=float))
         self._kept += 1
 
     def _next_step(self) -> int:
@@ -54,7 +54,7 @@ class RecordingScene(MujocoScene):
         anew with the reset state."""
         super().reset(q, dq, object_pose)
         self._steps = self._kept = 0
-        self._times, self._qpos = [], []
+        self._kept_times, self._kept_qpos = [], []
         self._keep()
 
     def step(self, n: int = 1) -> None:
@@ -76,12 +76,12 @@ class RecordingScene(MujocoScene):
     @property
     def times(self) -> Array:
         """(m,) simulated times [s] of the kept states."""
-        return np.array(self._times, dtype=float)
+        return np.array(self._kept_times, dtype=float)
 
     @property
     def qpos(self) -> Array:
         """(m, nq) kept ``data.qpos`` (MuJoCo's layout: object quaternions (w, x, y, z))."""
-        return np.array(self._qpos, dtype=float).reshape(-1, int(self.model.nq))
+        return np.array(self._kept_qpos, dtype=float).reshape(-1, int(self.model.nq))
 
 
 @dataclass(frozen=True)

@@ -32,7 +32,8 @@ def summarise(rows: Sequence[Row]) -> list[dict[str, Any]]:
     ``reward_std`` (sample standard deviation), ``reward_median``, ``final_within`` (share with final cost
     <= 0.02), ``reach_time_median`` [s] (episodes that never reach count as never: None when half or more
     never do), ``reached`` (share that reached at some time), ``drops_mean``, ``plans_mean``,
-    ``wall_total_median`` [s]."""
+    ``bound_ratio_median`` (the median of reward / the problem's lower-bound reward, >= 1), ``wall_total_median``
+    [s]."""
     out = []
     for (obj, level, variant), cell in sorted(_cells(rows).items()):
         ok = [r for r in cell if r["status"] == "ok"]
@@ -49,9 +50,15 @@ def summarise(rows: Sequence[Row]) -> list[dict[str, Any]]:
             "reached": float(np.mean(np.isfinite(reach))) if len(ok) else None,
             "drops_mean": float(np.mean([r["drops"] for r in ok])) if ok else None,
             "plans_mean": float(np.mean([r["plans"] for r in ok])) if ok else None,
+            "bound_ratio_median": _bound_ratio(ok),
             "wall_total_median": float(np.median([r["wall_total"] for r in cell])),
         })
     return out
+
+
+def _bound_ratio(rows: Sequence[Row]) -> float | None:
+    ratios = [r["reward"] / r["reward_bound"] for r in rows if r.get("reward_bound") not in (None, 0.0)]
+    return float(np.median(ratios)) if ratios else None
 
 
 def paired(rows: Sequence[Row], variant: str, baseline: str) -> list[dict[str, Any]]:
@@ -80,15 +87,15 @@ def summary_markdown(entries: Sequence[dict[str, Any]], command: str = "") -> st
     if command:
         lines += [f"Made by: `{command}`", ""]
     lines += ["| object | level | variant | episodes | reward mean ± std | reward median | final ≤ 0.02 | "
-              "reach median [s] | drops | plans |",
-              "|---|---|---|---|---|---|---|---|---|---|"]
+              "reach median [s] | drops | plans | reward / bound |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for e in entries:
         err = f" ({e['errors']} errors)" if e["errors"] else ""
         lines.append(
             f"| {e['object']} | {e['level']} | {e['variant']} | {e['episodes']}{err} | "
             f"{_f(e['reward_mean'], '.0f')} ± {_f(e['reward_std'], '.0f')} | {_f(e['reward_median'], '.0f')} | "
             f"{_f(e['final_within'], '.2f')} | {_f(e['reach_time_median'], '.2f')} | {_f(e['drops_mean'], '.2f')} | "
-            f"{_f(e['plans_mean'], '.1f')} |")
+            f"{_f(e['plans_mean'], '.1f')} | {_f(e.get('bound_ratio_median'), '.1f')} |")
     return "\n".join(lines) + "\n"
 
 

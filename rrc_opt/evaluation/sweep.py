@@ -24,8 +24,9 @@ from ..control.episode import plan_and_execute
 from ..control.options import EpisodeOptions
 from ..errors import InvalidInputError
 from ..model.mujoco_scene import MujocoScene, build_scene
-from ..planning import PlanOptions
+from ..planning import PlanOptions, planner_for
 from ..task import evaluate_state
+from .bounds import lower_bound
 from .problems import OBJECT_IDS, episode_problem
 from .variants import apply_overrides
 
@@ -39,11 +40,12 @@ Backend = Literal["process", "ray"]
 Row = dict[str, Any]
 
 ROW_FIELDS = ("object", "level", "seed", "variant", "options", "duration", "reward", "final_cost", "initial_cost",
-              "reach_time", "drops", "plans", "steps", "planning_time", "wall_planning", "wall_simulation",
-              "wall_total", "status", "error")
+              "reach_time", "drops", "plans", "steps", "planning_time", "reward_bound", "wall_planning",
+              "wall_simulation", "wall_total", "status", "error")
 """The fields of an episode's row. ``seed`` is the episode's index in its cell; ``options`` its variant's
 overrides; ``reach_time`` the first simulated time [s] at which the cost was at most 0.02 (null: never);
-``planning_time`` the simulated time [s] charged for planning; ``wall_*`` wall times [s]; ``status``
+``planning_time`` the simulated time [s] charged for planning; ``reward_bound`` the reward no motion within
+the limits can beat (:func:`~rrc_opt.evaluation.bounds.lower_bound`); ``wall_*`` wall times [s]; ``status``
 ``"ok"`` or ``"error"`` (then ``error`` holds the exception)."""
 WALL_FIELDS = ("wall_planning", "wall_simulation", "wall_total")
 """The fields that depend on the machine (everything else depends only on the episode)."""
@@ -123,14 +125,17 @@ def run_episode(spec: EpisodeSpec) -> Row:
         if scene is None:
             scene = _SCENES[spec.obj] = build_scene(spec.obj)
         res = plan_and_execute(state, goal, options=options, sim=scene)
-        row.update(reward=res.reward, final_cost=res.final_cost, initial_cost=evaluate_state(goal, state.object_pose),
-                   reach_time=res.reach_time, drops=res.drops, plans=len(res.plans), steps=res.steps,
+        tips = planner_for(spec.obj).robot.fingertip_positions(state.q)
+        bound = lower_bound(state, goal, tips, options.duration, timing=options.plan.timing)
+        row.update(reward=res.reward, reward_bound=bound.reward, final_cost=res.final_cost,
+                   initial_cost=evaluate_state(goal, state.object_pose), reach_time=res.reach_time, drops=res.drops,
+                   plans=len(res.plans), steps=res.steps,
                    planning_time=res.planning_time, wall_planning=res.wall_time["planning"],
                    wall_simulation=res.wall_time["simulation"], status="ok", error=None)
-    except Exception as exc:
+    except Exception as exc:  # the sweep records what went wrong and goes on
         logger.exception("episode %s failed", spec)
-        row.update(reward=None, final_cost=None, initial_cost=None, reach_time=None, drops=None, plans=None,
-                   steps=None, planning_time=None, wall_planning=None, wall_simulation=None, status="error",
+        row.update(reward=None, reward_bound=None, final_cost=None, initial_cost=None, reach_time=None, drops=None,
+                   plans=None, steps=None, planning_time=None, wall_planning=None, wall_simulation=None, status="error",
                    error=f"{type(exc).__name__}: {exc}")
     row["wall_total"] = time.perf_counter() - t0
     return {k: row.get(k) for k in ROW_FIELDS}
