@@ -15,6 +15,9 @@ from .errors import InvalidInputError
 
 __all__ = ["as_array", "unit_quaternion", "positive", "number", "as_rng"]
 
+_F64 = np.dtype(np.float64)
+_add_reduce = np.add.reduce
+
 
 def as_array(value: ArrayLike, shape: tuple[int, ...], name: str) -> NDArray[np.float64]:
     """Return ``value`` as a finite float64 array of ``shape``.
@@ -24,7 +27,11 @@ def as_array(value: ArrayLike, shape: tuple[int, ...], name: str) -> NDArray[np.
     is NaN or infinite. A float64 ``numpy.ndarray`` is returned as it is (not copied).
     """
     arr: NDArray[np.float64]
-    if type(value) is np.ndarray and value.dtype == np.float64:
+    if type(value) is np.ndarray and value.dtype == _F64:
+        if value.shape == shape:  # the common case, checked with one reduction
+            if not math.isfinite(_add_reduce(value, None)):
+                raise InvalidInputError(f"{name} must be finite, got {value.tolist()}")
+            return value
         arr = value
     else:
         try:

@@ -62,14 +62,15 @@ POSITION_SCALE = 0.39
 # ------------------------------------------------------------------ quaternions
 def quat_to_matrix(q: ArrayLike) -> Array:
     """(3, 3) rotation matrix of the unit quaternion ``q`` (4,) = (x, y, z, w) (scalar fast path)."""
-    x, y, z, w = (float(v) for v in np.asarray(q).reshape(4))
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
+    x, y, z, w = np.asarray(q, dtype=float).reshape(4).tolist()
+    R = np.array(
+        (
+            1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
+            2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
+            2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y),
+        )
     )
+    return R.reshape(3, 3)
 
 
 def matrix_to_quat(R: ArrayLike) -> Array:
@@ -124,8 +125,8 @@ def quat_log(q: ArrayLike) -> Array:
 def rotation_error(q_ref: ArrayLike, q: ArrayLike) -> Array:
     """(3,) rotation vector [rad] of ``R_ref R^T`` (world frame; norm in [0, pi]): the turn that takes the
     orientation ``q`` (4,) to ``q_ref`` (4,). Scalar fast path of ``quat_log(q_ref * conj(q))``."""
-    x1, y1, z1, w1 = (float(c) for c in np.asarray(q_ref).reshape(4))
-    x0, y0, z0, w0 = (float(c) for c in np.asarray(q).reshape(4))
+    x1, y1, z1, w1 = np.asarray(q_ref, dtype=float).reshape(4).tolist()
+    x0, y0, z0, w0 = np.asarray(q, dtype=float).reshape(4).tolist()
     x2, y2, z2, w2 = -x0, -y0, -z0, w0
     vx = w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2
     vy = w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2
@@ -242,6 +243,21 @@ class Pose:
         raise AttributeError(f"Pose is immutable: cannot set {name!r}")
 
     @classmethod
+    def unchecked(cls, position: Array, orientation: Array) -> Pose:
+        """A pose of arrays the library computed itself, for hot loops: neither validated nor copied.
+
+        ``position`` must be a finite float64 (3,) array and ``orientation`` a unit float64 (4,) quaternion
+        (x, y, z, w), both owned by the caller and never written again: they are made read-only here.
+        """
+        pose = object.__new__(cls)
+        position.setflags(write=False)
+        orientation.setflags(write=False)
+        _set_position(pose, position)
+        _set_orientation(pose, orientation)
+        _set_rotation(pose, None)
+        return pose
+
+    @classmethod
     def identity(cls) -> Pose:
         """The identity transform."""
         return cls(np.zeros(3))
@@ -253,7 +269,7 @@ class Pose:
         if R is None:
             R = quat_to_matrix(self.orientation)
             R.setflags(write=False)
-            object.__setattr__(self, "_R", R)
+            _set_rotation(self, R)
         return R
 
     def matrix(self) -> Array:
@@ -298,6 +314,12 @@ class Pose:
     def __repr__(self) -> str:
         return (f"Pose(position={np.round(self.position, 5).tolist()}, "
                 f"orientation={np.round(self.orientation, 5).tolist()})")
+
+
+# The slots' own setters (Pose.__setattr__ refuses every assignment).
+_set_position = Pose.__dict__["position"].__set__
+_set_orientation = Pose.__dict__["orientation"].__set__
+_set_rotation = Pose.__dict__["_R"].__set__
 
 
 # ------------------------------------------------------------------ pose distance

@@ -117,3 +117,16 @@ def test_as_rng():
     for bad in (True, 1.0, "1", None, np.random.RandomState(0), [1]):
         with pytest.raises(InvalidInputError, match=r"rng must be a numpy\.random\.Generator or an int seed"):
             as_rng(bad)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_as_array_checks_float64_arrays_of_the_exact_shape(bad):
+    """A float64 array of the very shape asked for is returned as it is, and still checked for finiteness."""
+    for shape in ((3,), (2, 3), ()):
+        a = np.zeros(shape)
+        assert as_array(a, shape, "x") is a
+        a[...] = bad
+        with pytest.raises(InvalidInputError, match="x must be finite"):
+            as_array(a, shape, "x")
+    with pytest.raises(InvalidInputError, match=r"x must have shape \(3,\)"):
+        as_array(np.zeros(4), (3,), "x")

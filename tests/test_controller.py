@@ -255,3 +255,57 @@ def test_control_options_and_inputs_are_checked(robot):
         ObjectReference([0.0, 0.0, 0.05])
     with pytest.raises(InvalidInputError):
         ObjectReference(Pose([0.0, 0.0, 0.05]), velocity=np.zeros(3))
+
+
+def test_unchecked_torques_are_the_checked_ones(robot):
+    """Step after step on one grasp (the same-contacts path of the distribution), with and without a grasp,
+    ramped forces and an acceleration: the loop's entry point gives the numbers of the checked one."""
+    rng = np.random.default_rng(7)
+    pose, grasp = next(_three_finger_grasps(robot, CUBE, rng, 5))
+    checked = GraspController(robot, CUBE.mass, CUBE.friction)
+    fast = GraspController(robot, CUBE.mass, CUBE.friction)
+    for i in range(60):
+        q = grasp.q + rng.normal(scale=0.01, size=9)
+        dq, dq_ref, ddq_ref = rng.normal(scale=0.1, size=(3, 9))
+        turned = Pose(pose.position, (Rotation.from_rotvec(rng.normal(scale=0.01, size=3))
+                                      * Rotation.from_quat(pose.orientation)).as_quat())
+        args = dict(grasp=None if i % 20 == 19 else grasp, object_pose=turned, force_scale=min(1.0, i / 10),
+                    object_acceleration=rng.normal(size=3) if i % 3 else None)
+        ref = checked.torques(q, dq, grasp.q, dq_ref, ddq_ref if i % 2 else None, **args)
+        got = fast.torques_unchecked(q, dq, grasp.q, dq_ref, ddq_ref if i % 2 else None, **args)
+        np.testing.assert_array_equal(got, ref)
+        np.testing.assert_array_equal(fast.last_forces, checked.last_forces)
+
+
+def test_force_period_holds_the_fingertip_force_torques(robot):
+    """With ControlOptions.force_period = 5 control steps, J(q)^T f is computed at the first step and every
+    fifth after it, and the steps between apply it again, scaled by their force scale; the PD and inverse
+    dynamics follow every step. A step without forces drops the held torques."""
+    rng = np.random.default_rng(8)
+    pose, grasp = next(_three_finger_grasps(robot, CUBE, rng, 5))
+    gains = dict(kp=1.0, kd=0.0)
+    held = GraspController(robot, CUBE.mass, CUBE.friction, ControlOptions(force_period=0.005, **gains))
+    each = GraspController(robot, CUBE.mass, CUBE.friction, ControlOptions(**gains))
+    assert held.force_steps == 5 and each.force_steps == 1
+    assert GraspController(robot, CUBE.mass, CUBE.friction, ControlOptions(force_period=0.0004)).force_steps == 1
+    assert GraspController(robot, CUBE.mass, CUBE.friction, ControlOptions(force_period=0.01),
+                           timestep=0.002).force_steps == 5
+    tau_f = np.zeros(9)
+    for i in range(16):
+        q = grasp.q + rng.normal(scale=0.005, size=9)
+        scale = 0.5 if i % 4 == 3 else 1.0
+        free = each.torques(q, np.zeros(9), grasp.q)  # PD and inverse dynamics alone
+        fresh = each.torques(q, np.zeros(9), grasp.q, grasp=grasp, object_pose=pose) - free  # this step's J^T f
+        if i == 12:
+            held.torques(q, np.zeros(9), grasp.q)  # no forces: the next step computes them again
+        tau = held.torques(q, np.zeros(9), grasp.q, grasp=grasp, object_pose=pose, force_scale=scale)
+        assert np.abs(tau).max() < 0.396  # (nothing clipped)
+        if i in (0, 5, 10, 12):
+            tau_f = fresh
+        else:
+            assert np.abs(fresh - tau_f).max() > 1e-9  # held: the torques of the last update
+        np.testing.assert_allclose(tau - free, scale * tau_f, rtol=0, atol=1e-15)
+    with pytest.raises(InvalidInputError):
+        ControlOptions(force_period=-0.001)
+    with pytest.raises(InvalidInputError):
+        GraspController(robot, CUBE.mass, CUBE.friction, timestep=0.0)

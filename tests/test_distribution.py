@@ -381,3 +381,34 @@ def test_same_contacts_fast_path_matches_cold_solves():
             np.testing.assert_allclose(a.forces, b.forces, atol=1e-6)
             assert a.residual < 1e-6
     assert n_fast > 50
+
+
+@pytest.mark.parametrize("active", [None, [True, True, False]])
+def test_unchecked_solve_gives_the_forces_of_solve(active):
+    """solve_unchecked on a grasp's arrays, step after step, gives the forces of solve on a twin distributor
+    fed the same sequence, to the bit (None where solve finds none)."""
+    from rrc_opt.grasp.sampler import heuristic_contacts
+
+    rng = np.random.default_rng(9)
+    if active is None:
+        pts, inward = (np.array(a, dtype=float) for a in heuristic_contacts(CUBE)[0])
+    else:  # a pinch across x; the third contact is not used
+        h = CUBE.half_size[0]
+        pts = np.array([[-h, 0.0, 0.0], [h, 0.0, 0.0], [0.0, h, 0.0]])
+        inward = np.array([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+    mask = np.ones(3, bool) if active is None else np.array(active)
+    fast, checked = (WrenchDistributor(3, mu=0.5, min_normal_force=0.5) for _ in range(2))
+    found = 0
+    for i in range(200):
+        w = np.concatenate([rng.normal(0, 0.3, 3) + [0, 0, CUBE.mass * 9.81], rng.normal(0, 0.004, 3)])
+        if active is not None:
+            w[3] = 0.0  # a pinch cannot turn the object about its line
+        if i % 50 == 49:
+            w[3:] = 5.0  # an infeasible torque now and then
+        got = fast.solve_unchecked(pts, inward, w, mask)
+        ref = checked.solve(pts, inward, w, active=mask)
+        assert (got is not None) == ref.found
+        if got is not None:
+            found += 1
+            np.testing.assert_array_equal(got, ref.forces)
+    assert found > 150

@@ -398,3 +398,22 @@ def test_interpolate_segment_lengths_and_path_length_agree(seed):
         assert P1.shape == (1, 3) and Q1.shape == (1, 4)
     assert path_length(P[:1], Q[:1]) == 0.0
     assert path_length(P[:0], Q[:0]) == 0.0
+
+
+def test_unchecked_pose_takes_its_arrays_as_they_are():
+    """``Pose.unchecked`` of a checked pose's values: equal to it, holding (and freezing) the very arrays given."""
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        checked = random_pose(rng)
+        p, q = checked.position.copy(), checked.orientation.copy()
+        pose = Pose.unchecked(p, q)
+        assert pose == checked and hash(pose) == hash(checked)
+        assert pose.position is p and pose.orientation is q
+        np.testing.assert_array_equal(pose.rotation, checked.rotation)
+        np.testing.assert_allclose(pose.rotation, Rotation.from_quat(q).as_matrix(), atol=1e-15)
+        for arr in (pose.position, pose.orientation, pose.rotation):
+            with pytest.raises(ValueError):
+                arr[0] = 1.0
+        with pytest.raises(AttributeError):
+            pose.position = np.zeros(3)
+        assert pickle.loads(pickle.dumps(pose)) == checked

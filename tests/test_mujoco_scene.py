@@ -219,3 +219,33 @@ def test_wall_stops_the_object(scene, robot):
         reach = max(reach, scene.object_pose().position[0])
     # Face at most a few mm (soft contact) beyond the ring's inner radius 0.195 m.
     assert 0.15 < reach < 0.195 - 0.0325 + 3e-3
+
+
+def test_fast_readers_and_unchecked_torques(scene, robot):
+    """The readers give what the checked constructors and index arrays give, as copies; set_torques_unchecked
+    writes the motors as they are."""
+    rng = np.random.default_rng(7)
+    a = scene.model.jnt_qposadr[scene.model.joint("object_joint").id]
+    for _ in range(20):
+        q = rng.normal(size=4)
+        scene.reset(robot.default_q + rng.normal(scale=0.1, size=9), rng.normal(scale=0.1, size=9),
+                    Pose(rng.normal(scale=0.05, size=3) + [0, 0, 0.1], q / np.linalg.norm(q)))
+        scene.step(3)
+        qpos = scene.data.qpos
+        expected = Pose(qpos[a : a + 3], quat_wxyz_to_xyzw(qpos[a + 3 : a + 7]))  # checked, renormalised
+        got = scene.object_pose()
+        np.testing.assert_array_equal(got.position, expected.position)
+        np.testing.assert_array_equal(got.orientation, expected.orientation)  # to the bit
+        for reader, index, buffer in ((scene.joint_positions, scene.qpos_adr, qpos),
+                                      (scene.joint_velocities, scene.qvel_adr, scene.data.qvel)):
+            values = reader()
+            np.testing.assert_array_equal(values, buffer[index])
+            values[:] = 7.0  # a copy: the scene is untouched
+            assert not np.any(buffer[index] == 7.0)
+        tau = rng.uniform(-0.3, 0.3, size=9)
+        scene.set_torques_unchecked(tau)
+        np.testing.assert_array_equal(scene.data.ctrl[scene.actuator_ids], tau)
+    scene.data.qpos[a + 3 : a + 7] = [2.0, 0.0, 0.0, 0.0]  # not a unit quaternion: the checked Pose's error
+    with pytest.raises(InvalidInputError, match="unit quaternion"):
+        scene.object_pose()
+    scene.reset(robot.default_q)

@@ -158,3 +158,15 @@ def test_full_hand_ik(robot, rng):
 def test_bad_input(robot, call):
     with pytest.raises(InvalidInputError):
         call(robot)
+
+
+def test_unchecked_dynamics_and_jacobians_are_the_checked_ones(robot, rng):
+    out = np.empty((3, 3, 9))
+    for _ in range(20):
+        q = robot.default_q + rng.normal(scale=0.3, size=9)
+        dq, ddq = rng.normal(size=9), rng.normal(size=9)
+        np.testing.assert_array_equal(robot.inverse_dynamics_unchecked(q, dq, ddq), robot.inverse_dynamics(q, dq, ddq))
+        J = robot.fingertip_jacobians(q)
+        np.testing.assert_array_equal(robot.fingertip_jacobians_unchecked(q), J)
+        assert robot.fingertip_jacobians_unchecked(q, out) is out
+        np.testing.assert_array_equal(out, J)

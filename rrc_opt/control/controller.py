@@ -53,6 +53,8 @@ GRAVITY = np.array([0.0, 0.0, -9.81])
 
 _FEEDBACK_SCALES = (1.0, 0.5, 0.25, 0.0)
 """Shares of the feedback wrench tried in turn when the full wrench cannot be distributed."""
+_add_reduce = np.add.reduce
+_max_reduce = np.maximum.reduce
 
 
 @dataclass(frozen=True)
@@ -94,6 +96,11 @@ class ControlOptions:
         kd_rot: object angular velocity feedback gain [N m s/rad].
         force_control: apply the fingertip forces while holding (False: PD tracking of the joint reference
             alone, the RRC 2020 system's Phase 3 controller).
+        force_period: period [s] of the fingertip-force torques ``sum_k J_k(q)^T f_k`` while holding: they
+            are recomputed (the wrench, its distribution over the contacts, the Jacobians) at most this often
+            and held in between, scaled by each step's force scale, while the PD and inverse-dynamics terms
+            run every step. 0 (the default): every control step. Values up to the control period
+            (``timestep`` of :class:`GraspController`) also mean every step.
     """
 
     kp: float = 10.0
@@ -106,11 +113,13 @@ class ControlOptions:
     kp_rot: float = 0.0
     kd_rot: float = 0.0
     force_control: bool = True
+    force_period: float = 0.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.force_control, bool):
             raise InvalidInputError(f"ControlOptions.force_control must be a bool, got {self.force_control!r}")
-        for name in ("kp", "kd", "min_normal_force", "max_tip_force", "kp_pos", "kd_pos", "kp_rot", "kd_rot"):
+        for name in ("kp", "kd", "min_normal_force", "max_tip_force", "kp_pos", "kd_pos", "kp_rot", "kd_rot",
+                     "force_period"):
             number(getattr(self, name), f"ControlOptions.{name}")
         if self.friction is not None:
             number(self.friction, "ControlOptions.friction", strict=True)
@@ -119,19 +128,29 @@ class ControlOptions:
 class GraspController:
     """Torques for tracking a joint reference and holding a grasp (see the module docstring).
 
+    :meth:`torques` checks its inputs; :meth:`torques_unchecked` is the same control law for a loop that
+    passes arrays it made itself (the episode runner), with the same numbers out. The force distribution
+    goes through :meth:`~rrc_opt.grasp.WrenchDistributor.solve_unchecked` (the numbers of its ``solve``).
+
     Args:
         robot: the :class:`~rrc_opt.TriFinger`.
         mass: object mass [kg].
         friction: the object's friction coefficient (used unless ``options.friction`` is set).
         options: :class:`ControlOptions`.
+        timestep: the control period [s]: the time between two calls of :meth:`torques` (only
+            ``options.force_period`` depends on it).
     """
 
-    def __init__(self, robot: TriFinger, mass: float, friction: float, options: ControlOptions | None = None):
+    def __init__(self, robot: TriFinger, mass: float, friction: float, options: ControlOptions | None = None,
+                 *, timestep: float = 0.001):
         self.robot = robot
         self.options = options or ControlOptions()
         if not isinstance(self.options, ControlOptions):
             raise InvalidInputError(f"options must be ControlOptions, got {type(self.options).__name__}")
         self.mass = number(mass, "mass [kg]", strict=True)
+        self.timestep = number(timestep, "timestep [s]", strict=True)
+        # Control steps per update of the fingertip-force torques (ControlOptions.force_period).
+        self.force_steps = max(1, int(round(self.options.force_period / self.timestep)))
         mu = self.options.friction if self.options.friction is not None else float(friction)
         self.distributor = WrenchDistributor(3, mu=mu, min_normal_force=self.options.min_normal_force)
         self.last_forces = np.zeros((3, 3))
@@ -139,6 +158,25 @@ class GraspController:
         self.force_failures = 0
         self.feedback_scale = 0.0  # share of the feedback wrench in the last forces
         self.last_wrench = np.zeros(6)  # the wrench last asked for (world frame)
+        o = self.options
+        self._has_feedback = bool(o.kp_pos or o.kd_pos or o.kp_rot or o.kd_rot)
+        # Work arrays and constants of the unchecked path.
+        self._zero9 = np.zeros(9)
+        self._zero9.setflags(write=False)
+        self._zero6 = np.zeros(6)
+        self._zero6.setflags(write=False)
+        self._w_ff_still = np.concatenate([self.mass * (np.zeros(3) - GRAVITY), np.zeros(3)])  # m (0 - g)
+        self._w_ff_still.setflags(write=False)
+        self._w_still = self._w_ff_still + 0.0  # the wrench asked for without acceleration and feedback
+        self._w_still.setflags(write=False)
+        self._gravity = tuple(GRAVITY.tolist())
+        self._J = np.empty((3, 3, 9))
+        self._tau_low = -TORQUE_LIMIT
+        self._tau_high = TORQUE_LIMIT
+        self._fingers: tuple[Grasp | None, tuple[int, ...]] = (None, ())
+        # The fingertip-force torques held between updates (force_steps > 1): grasp, torques (9,), steps left.
+        self._held: tuple[Grasp, Array] | None = None
+        self._held_left = 0
 
     def wrench(self, object_pose: Pose, object_acceleration: ArrayLike | None = None,
                object_velocity: ArrayLike | None = None,
@@ -157,21 +195,31 @@ class GraspController:
             ``(w_ff, w_fb)``, each (6,) force [N] and torque about the centre [N m], world frame:
             ``m (a_ref - g)`` with zero torque, and the PD feedback (zero without a reference).
         """
-        o = self.options
+        a, v = self._checked(object_acceleration, object_velocity, reference)
+        w_ff, w_fb = self._wrench(object_pose, a, v, reference)
+        return w_ff.copy(), np.zeros(6) if w_fb is None else w_fb
+
+    def _wrench(self, object_pose: Pose, a: Array | None, v: Array | None,
+                reference: ObjectReference | None) -> tuple[Array, Array | None]:
+        """:meth:`wrench` of checked arrays; the feedback None when it is zero (no reference or no gains).
+        The feed-forward part may be a shared read-only array."""
         if reference is not None:
             a = reference.acceleration
-        elif object_acceleration is not None:
-            a = as_array(object_acceleration, (3,), "object_acceleration")
+        if a is None:
+            w_ff = self._w_ff_still
         else:
-            a = np.zeros(3)
-        w_ff = np.concatenate([self.mass * (a - GRAVITY), np.zeros(3)])
+            ax, ay, az = a.tolist()
+            gx, gy, gz = self._gravity
+            m = self.mass
+            w_ff = np.array((m * (ax - gx), m * (ay - gy), m * (az - gz), 0.0, 0.0, 0.0))
+        if reference is None or not self._has_feedback:
+            return w_ff, None
+        o = self.options
         w_fb = np.zeros(6)
-        if reference is not None and (o.kp_pos or o.kd_pos or o.kp_rot or o.kd_rot):
-            v = np.zeros(6) if object_velocity is None else as_array(object_velocity, (6,), "object_velocity")
-            dv = reference.velocity - v
-            w_fb[:3] = o.kp_pos * (reference.pose.position - object_pose.position) + o.kd_pos * dv[:3]
-            e_rot = rotation_error(reference.pose.orientation, object_pose.orientation)
-            w_fb[3:] = o.kp_rot * e_rot + o.kd_rot * dv[3:]
+        dv = reference.velocity - (self._zero6 if v is None else v)
+        w_fb[:3] = o.kp_pos * (reference.pose.position - object_pose.position) + o.kd_pos * dv[:3]
+        e_rot = rotation_error(reference.pose.orientation, object_pose.orientation)
+        w_fb[3:] = o.kp_rot * e_rot + o.kd_rot * dv[3:]
         return w_ff, w_fb
 
     def tip_forces(self, grasp: Grasp, object_pose: Pose, object_acceleration: ArrayLike | None = None,
@@ -182,19 +230,42 @@ class GraspController:
         Arguments as in :meth:`wrench`. The share of the feedback wrench actually applied is left in
         ``feedback_scale`` (1, 0.5, 0.25 or 0), the requested wrench in ``last_wrench``.
         """
+        a, v = self._checked(object_acceleration, object_velocity, reference)
+        return self._tip_forces(grasp, object_pose, a, v, reference)
+
+    def _checked(self, object_acceleration: ArrayLike | None, object_velocity: ArrayLike | None,
+                 reference: ObjectReference | None) -> tuple[Array | None, Array | None]:
+        """The acceleration and velocity arguments of :meth:`wrench` as checked arrays, where they are used."""
+        a = None if reference is not None or object_acceleration is None else as_array(
+            object_acceleration, (3,), "object_acceleration")
+        v = None if reference is None or object_velocity is None or not self._has_feedback else as_array(
+            object_velocity, (6,), "object_velocity")
+        return a, v
+
+    def _tip_forces(self, grasp: Grasp, object_pose: Pose, a: Array | None, v: Array | None,
+                    reference: ObjectReference | None) -> Array:
+        """:meth:`tip_forces` of checked arrays (the distributor's unchecked solve: its inputs are a grasp's
+        arrays and a wrench computed here)."""
         R = object_pose.rotation
-        w_ff, w_fb = self.wrench(object_pose, object_acceleration, object_velocity, reference)
-        self.last_wrench = w_ff + w_fb
+        RT = R.T
+        w_ff, w_fb = self._wrench(object_pose, a, v, reference)
+        if w_fb is None:
+            self.last_wrench = self._w_still if w_ff is self._w_ff_still else w_ff + 0.0
+        else:
+            self.last_wrench = w_ff + w_fb
         cap = self.options.max_tip_force
         capped: tuple[Array, float] | None = None  # the distribution with the least feedback over the cap
-        for k in _FEEDBACK_SCALES if w_fb.any() else (0.0,):
-            w = w_ff + k * w_fb
-            res = self.distributor.solve(grasp.points, grasp.normals, np.concatenate([R.T @ w[:3], R.T @ w[3:]]),
-                                         active=grasp.active)
-            if not res.found:
+        d = self.distributor
+        for k in _FEEDBACK_SCALES if w_fb is not None and w_fb.any() else (0.0,):
+            # w_ff + k w_fb; without feedback w_ff + 0 (the last wrench: the same numbers)
+            w = self.last_wrench if w_fb is None else w_ff + k * w_fb
+            b = np.concatenate([RT @ w[:3], RT @ w[3:]])
+            forces = d.solve_unchecked(grasp.points, grasp.normals, b, grasp.active)
+            if forces is None:
                 continue
-            f: Array = res.forces @ R.T
-            if float(np.max(np.linalg.norm(f, axis=1))) <= cap:
+            f: Array = forces @ RT
+            peak = float(_max_reduce(np.sqrt(_add_reduce(f * f, axis=1))))  # the largest np.linalg.norm of a row
+            if peak <= cap:
                 self.distributor_forces = f.copy()
                 self.last_forces = f
                 self.feedback_scale = k
@@ -233,16 +304,72 @@ class GraspController:
         qm = as_array(q, (9,), "q")
         dqm = as_array(dq, (9,), "dq")
         qr = as_array(q_ref, (9,), "q_ref")
-        dqr = np.zeros(9) if dq_ref is None else as_array(dq_ref, (9,), "dq_ref")
-        ddqr = np.zeros(9) if ddq_ref is None else as_array(ddq_ref, (9,), "ddq_ref")
-        o = self.options
-        tau = self.robot.inverse_dynamics(qm, dqr, ddqr) + o.kp * (qr - qm) + o.kd * (dqr - dqm)
-        if grasp is not None and force_scale > 0.0 and o.force_control:
+        dqr = None if dq_ref is None else as_array(dq_ref, (9,), "dq_ref")
+        ddqr = None if ddq_ref is None else as_array(ddq_ref, (9,), "ddq_ref")
+        holding = grasp is not None and force_scale > 0.0 and self.options.force_control
+        acc, vel = None, None
+        if holding:
             if object_pose is None:
                 raise InvalidInputError("object_pose is needed to hold a grasp")
-            f = self.tip_forces(grasp, object_pose, object_acceleration, object_velocity, reference)
-            f = f * float(force_scale)
-            J = self.robot.fingertip_jacobians(qm)
-            for k in grasp.fingers:
-                tau += J[k].T @ f[k]
-        return np.asarray(np.clip(tau, -TORQUE_LIMIT, TORQUE_LIMIT), dtype=float)
+            acc, vel = self._checked(object_acceleration, object_velocity, reference)
+        return self.torques_unchecked(qm, dqm, qr, dqr, ddqr, grasp, object_pose, acc, force_scale, vel, reference)
+
+    def torques_unchecked(self, q: Array, dq: Array, q_ref: Array, dq_ref: Array | None = None,
+                          ddq_ref: Array | None = None, grasp: Grasp | None = None, object_pose: Pose | None = None,
+                          object_acceleration: Array | None = None, force_scale: float = 1.0,
+                          object_velocity: Array | None = None, reference: ObjectReference | None = None) -> Array:
+        """:meth:`torques` for a control loop, without input checks: every array a finite float64 array of
+        the shape :meth:`torques` documents, ``object_pose`` given with ``grasp``; a new (9,) array [N m]."""
+        o = self.options
+        if dq_ref is None:
+            dq_ref = self._zero9
+        tau = self.robot.inverse_dynamics_unchecked(q, dq_ref, self._zero9 if ddq_ref is None else ddq_ref)
+        e = q_ref - q
+        e *= o.kp
+        tau += e
+        e = dq_ref - dq
+        e *= o.kd
+        tau += e
+        if grasp is not None and force_scale > 0.0 and o.force_control:
+            assert object_pose is not None  # checked by torques()
+            acc, vel = object_acceleration, object_velocity
+            if self.force_steps > 1:
+                tau += self._held_force_torques(q, grasp, object_pose, acc, vel, reference) * float(force_scale)
+            else:
+                f = self._tip_forces(grasp, object_pose, acc, vel, reference)
+                if force_scale != 1.0:
+                    f = f * float(force_scale)
+                J = self.robot.fingertip_jacobians_unchecked(q, self._J)
+                fingers = self._fingers[1] if self._fingers[0] is grasp else self._remember_fingers(grasp)
+                for k in fingers:
+                    tau += J[k].T @ f[k]
+        else:
+            self._held = None
+        np.maximum(tau, self._tau_low, out=tau)
+        np.minimum(tau, self._tau_high, out=tau)  # np.clip's numbers
+        return tau
+
+    def _held_force_torques(self, qm: Array, grasp: Grasp, object_pose: Pose, acc: Array | None, vel: Array | None,
+                            reference: ObjectReference | None) -> Array:
+        """The fingertip-force torques ``sum_k J_k(q)^T f_k`` (9,) [N m] at full force scale, recomputed every
+        :attr:`force_steps` calls (and for a new grasp), the last ones otherwise (``ControlOptions.force_period``)."""
+        held = self._held
+        if held is not None and held[0] is grasp and self._held_left > 0:
+            self._held_left -= 1
+            return held[1]
+        f = self._tip_forces(grasp, object_pose, acc, vel, reference)
+        J = self.robot.fingertip_jacobians_unchecked(qm, self._J)
+        fingers = self._fingers[1] if self._fingers[0] is grasp else self._remember_fingers(grasp)
+        tau_f = np.zeros(9)
+        for k in fingers:
+            tau_f += J[k].T @ f[k]
+        tau_f.setflags(write=False)
+        self._held = (grasp, tau_f)
+        self._held_left = self.force_steps - 1
+        return tau_f
+
+    def _remember_fingers(self, grasp: Grasp) -> tuple[int, ...]:
+        """The active fingers of ``grasp`` (kept for the next steps, which hold the same grasp)."""
+        fingers = tuple(int(k) for k in grasp.fingers)
+        self._fingers = (grasp, fingers)
+        return fingers

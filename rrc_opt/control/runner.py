@@ -84,12 +84,12 @@ class EpisodeRunner:
         self.sim, self.goal, self.o = sim, goal, options
         self.planner = planner
         self.robot: TriFinger = planner.robot
-        self.ctrl = GraspController(self.robot, sim.obj.mass, sim.obj.friction, options.control)
+        self.n_steps = int(round(options.duration / sim.model.opt.timestep))
+        self.dt = float(sim.model.opt.timestep)
+        self.ctrl = GraspController(self.robot, sim.obj.mass, sim.obj.friction, options.control, timestep=self.dt)
         c = options.control
         self.feedback = bool(c.kp_pos or c.kd_pos or c.kp_rot or c.kd_rot)  # object-pose references needed
         self.cost = goal_cost(goal)
-        self.n_steps = int(round(options.duration / sim.model.opt.timestep))
-        self.dt = float(sim.model.opt.timestep)
         self.steps = 0
         self.pose = sim.object_pose()  # the object's pose after the last step
         self.total_cost = 0.0
@@ -124,9 +124,11 @@ class EpisodeRunner:
             raise EpisodeOver
         sim = self.sim
         vel = self.object_velocity() if reference is not None else None
-        tau = self.ctrl.torques(sim.joint_positions(), sim.joint_velocities(), q_ref, dq_ref, ddq_ref, grasp,
-                                self.pose, acc, force_scale, vel, reference)
-        sim.set_torques(tau)
+        # The loop's own arrays: the controller's and the scene's unchecked entry points (the same numbers;
+        # the torques are clipped to the motor limits by the controller).
+        tau = self.ctrl.torques_unchecked(sim.joint_positions(), sim.joint_velocities(), q_ref, dq_ref, ddq_ref,
+                                          grasp, self.pose, acc, force_scale, vel, reference)
+        sim.set_torques_unchecked(tau)
         sim.step()
         self.steps += 1
         self.pose = pose = sim.object_pose()
@@ -215,10 +217,12 @@ class EpisodeRunner:
                 vel[i, :3] = (P[i + 1] - P[i]) / self.dt
                 vel[i, 3:] = rotation_error(Q[i + 1], Q[i]) / self.dt
         g = ex.grasp
-        for i in range(len(S["t"])):
-            ref = ObjectReference(Pose(P[i], Q[i]), vel[i], acc[i]) if self.feedback else None
-            pose = self.step(S["q"][i], S["dq"][i], S["ddq"][i], g, acc[i], reference=ref)
-            if np.linalg.norm(pose.position - P[i]) > self.o.drop_distance:
+        drop = self.o.drop_distance
+        for i, (q, dq, ddq, p, a) in enumerate(zip(S["q"], S["dq"], S["ddq"], P, acc)):
+            ref = ObjectReference(Pose(p, Q[i]), vel[i], a) if self.feedback else None
+            pose = self.step(q, dq, ddq, g, a, reference=ref)
+            d = pose.position - p
+            if math.sqrt(d @ d) > drop:  # np.linalg.norm's numbers
                 return False
         return True
 
@@ -229,11 +233,13 @@ class EpisodeRunner:
         held = Pose(*ex.end_pose)  # where the tips' reference holds the object
         period = max(1, int(round(self.o.tip_period / self.dt))) if self.o.tip_period > 0 else 0
         turn = self.o.tip_rotation_gain if self.goal.level == 4 else 0.0
+        drop = self.o.drop_distance
         i = 0
         while True:
             pose = self.step(q_ref, grasp=g, reference=ObjectReference(held) if self.feedback else None)
             i += 1
-            if np.linalg.norm(pose.position - held.position) > self.o.drop_distance:
+            d = pose.position - held.position
+            if math.sqrt(d @ d) > drop:  # np.linalg.norm's numbers
                 return False
             if period and i % period == 0 and (self.o.tip_gain > 0 or turn > 0):
                 shift = self.o.tip_gain * (self.goal.pose.position - pose.position)
@@ -274,12 +280,15 @@ class EpisodeRunner:
     def wait_released(self, goal: Goal) -> bool:
         """Keep the fingers still until the episode ends; False when the object leaves the goal (re-plan)."""
         q = self.sim.joint_positions().copy()
+        goal_position, drop = goal.pose.position, self.o.drop_distance
         i = 0
         while True:
             pose = self.step(q)
             i += 1
-            if i % 100 == 0 and np.linalg.norm(pose.position - goal.pose.position) > self.o.drop_distance:
-                return False
+            if i % 100 == 0:
+                d = pose.position - goal_position
+                if math.sqrt(d @ d) > drop:  # np.linalg.norm's numbers
+                    return False
 
     def release(self, grasp: Grasp | None, q_back: Array) -> None:
         """Forces off, the active tips back along their normals and up, the fingers to ``q_back``; then
@@ -302,7 +311,8 @@ class EpisodeRunner:
         t_end = self.steps * self.dt + self.o.settle_time
         while self.steps * self.dt < t_end:
             self.step(q_back)
-            if np.linalg.norm(self.sim.object_velocity()) < 0.01:
+            v = self.sim.object_velocity()
+            if math.sqrt(v @ v) < 0.01:  # np.linalg.norm's numbers
                 break
 
     def preliminary_goal(self, goal: Goal) -> Goal:

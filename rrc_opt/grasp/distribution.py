@@ -52,6 +52,15 @@ logger.addHandler(logging.NullHandler())
 Array = NDArray[np.float64]
 
 
+_Key = tuple[tuple[int, ...], bytes, bytes, bytes]
+"""What identifies a solve's contacts byte for byte: the points' shape, the points, normals and active mask."""
+
+
+def _contacts_key(points: Array, normals: Array, mask: NDArray[np.generic]) -> _Key:
+    """The :data:`_Key` of checked contacts (``mask`` as given, read as booleans)."""
+    return (points.shape, points.tobytes(), normals.tobytes(), mask.astype(bool).tobytes())
+
+
 @dataclass(frozen=True)
 class ForceResult:
     """Result of :meth:`WrenchDistributor.solve`.
@@ -162,6 +171,9 @@ class WrenchDistributor:
             "max_iter_in": 100,
         }
         self._qps: dict[int, ForceQP] = {}
+        # The contacts of the last solve that (re)used its QP's same-contacts state, as the key of
+        # :func:`_contacts_key`, with that QP, its ``same`` record and the active rows (see solve_unchecked).
+        self._fast: tuple[_Key, ForceQP, tuple[Array, Array, float], Rows] | None = None
 
     def __repr__(self) -> str:
         return (
@@ -172,6 +184,7 @@ class WrenchDistributor:
     def reset(self) -> None:
         """Forget the solver state (the next solves start cold)."""
         self._qps.clear()
+        self._fast = None
 
     def solve(
         self,
@@ -234,6 +247,8 @@ class WrenchDistributor:
         ):
             # The same contacts as the last solve (e.g. a rigid grasp given in the object frame):
             # only the wrench changes.
+            if center is None and rows is not None:
+                self._fast = (_contacts_key(p, n_all, mask), fqp, fqp.same, rows)
             return self._solve_same(fqp, fqp.same[2], w, rows, t_start)
         if ka == 0:
             res = float(np.linalg.norm(w))
@@ -295,7 +310,40 @@ class WrenchDistributor:
             return self._failed(w_norm, iters, t_start, "inaccurate")
         fqp.last = (pa.copy(), na)
         fqp.same = (pa.copy(), na_given, scale)
+        if center is None and rows is not None:
+            self._fast = (_contacts_key(p, n_all, mask), fqp, fqp.same, rows)
         return self._found(fqp, x, rows, res, iters, t_start)
+
+    def solve_unchecked(self, points: Array, normals: Array, wrench: Array, active: NDArray[np.bool_]) -> Array | None:
+        """The forces of ``solve(points, normals, wrench, active).forces``, or None where it is not found,
+        for a control loop: no checks and no :class:`ForceResult`.
+
+        ``points`` and ``normals`` (k, 3) float64, ``wrench`` a finite (6,) float64 array and ``active`` a
+        (k,) bool array (a :class:`~rrc_opt.grasp.Grasp`'s arrays and a wrench the caller computed). When the
+        contacts are those of the last solve, byte for byte, the wrench goes straight to the same-contacts
+        solve of :meth:`solve` (the same numbers, without its checks and comparisons); otherwise this is
+        :meth:`solve`.
+        """
+        fast = self._fast
+        if fast is not None and self.warm_start:
+            key, fqp, same, rows = fast
+            if (
+                fqp.same is same
+                and fqp.qp is not None
+                and key == (points.shape, points.tobytes(), normals.tobytes(), active.tobytes())
+            ):
+                found = self._same_solution(fqp, same[2], wrench)
+                if found is None:
+                    res = self._same_fallback(fqp, wrench, rows)
+                    return res.forces if res.found else None
+                if len(rows) == self.n_contacts:  # every contact active: the rows in order
+                    forces: Array = found[0].reshape(-1, 3).copy()
+                    return forces
+                forces = np.zeros((self.n_contacts, 3))
+                forces[rows] = found[0].reshape(-1, 3)
+                return forces
+        res = self.solve(points, normals, wrench, active)
+        return res.forces if res.found else None
 
     def _solve_same(self, fqp: ForceQP, scale: float, w: Array, rows: Rows | None, t_start: float) -> ForceResult:
         """Solve when only the wrench changed since the last successful solve (A and C are kept).
@@ -305,29 +353,41 @@ class WrenchDistributor:
         when it satisfies the KKT conditions (primal feasibility and multiplier signs), which are
         checked. Otherwise ProxSuite runs warm-started from the last solution.
         """
+        found = self._same_solution(fqp, scale, w)
+        if found is None:
+            return self._same_fallback(fqp, w, rows)
+        x, res, iters = found
+        return self._found(fqp, x, rows, res, iters, t_start)
+
+    def _same_solution(self, fqp: ForceQP, scale: float, w: Array) -> tuple[Array, float, int] | None:
+        """(x (3 ka,), wrench residual, iterations) of the same-contacts solve of :meth:`_solve_same`, or
+        None when neither the active set nor the warm ProxSuite solve gives the wrench within ``tol``."""
         b = w.copy()
         b[3:] /= scale
         x, iters = fqp.active_set_solve(b, self.tol), 0
         if x is None:
             x, iters = fqp.resolve(b, self.tol)
-        res = math.inf
-        if x is not None:
-            err = fqp.A @ x - b
-            err[3:] *= scale
-            res = math.sqrt(err @ err)
-        if x is None or res > self.tol * max(1.0, math.sqrt(w @ w)):
-            # Take the full path (feasibility test, retries) from a fresh state.
-            fqp.same = None
-            assert fqp.last is not None  # set together with fqp.same
-            pa, na = fqp.last
-            points = np.zeros((self.n_contacts, 3))
-            normals = np.zeros((self.n_contacts, 3))
-            normals[:, 2] = 1.0
-            idx = slice(None) if rows is None else rows
-            points[idx], normals[idx] = pa, na
-            active = None if rows is None else np.isin(np.arange(self.n_contacts), rows)
-            return self.solve(points, normals, w, active)
-        return self._found(fqp, x, rows, res, iters, t_start)
+        if x is None:
+            return None
+        err = fqp.A @ x - b
+        err[3:] *= scale
+        res = math.sqrt(err @ err)
+        if res > self.tol * max(1.0, math.sqrt(w @ w)):
+            return None
+        return x, res, iters
+
+    def _same_fallback(self, fqp: ForceQP, w: Array, rows: Rows | None) -> ForceResult:
+        """The full path (feasibility test, retries) from a fresh state, for the contacts of the last solve."""
+        fqp.same = None
+        assert fqp.last is not None  # set together with fqp.same
+        pa, na = fqp.last
+        points = np.zeros((self.n_contacts, 3))
+        normals = np.zeros((self.n_contacts, 3))
+        normals[:, 2] = 1.0
+        idx = slice(None) if rows is None else rows
+        points[idx], normals[idx] = pa, na
+        active = None if rows is None else np.isin(np.arange(self.n_contacts), rows)
+        return self.solve(points, normals, w, active)
 
     def _found(
         self, fqp: ForceQP, x: Array, rows: Rows | None, residual: float, iters: int, t_start: float

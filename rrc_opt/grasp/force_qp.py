@@ -129,6 +129,9 @@ class ForceQP:
         self.kkt_rhs = np.zeros(0)
         self.kkt_tol: float | None = None
         self.u_tol, self.l_tol, self.nu_sign = self.u, self.l, np.zeros(0)
+        self.u_tol_list: list[float] = []  # the same as plain floats
+        self.l_tol_list: list[float] = []
+        self.nu_sign_list: list[float] = []
 
     def _new(self) -> Any:
         # ProxSuite, not qpsolvers: this QP object is kept and warm-started across steps; qpsolvers rebuilds per call.
@@ -250,11 +253,11 @@ class ForceQP:
                 return None
             x, nu = sol
             cx = self.C @ x
+            if self._kkt_holds(cx.tolist(), nu.tolist(), tol):
+                return x
             wrong = nu * self.nu_sign
             upper, lower = self.active
             over, under = cx - self.u_tol, self.l_tol - cx
-            if not ((over > 0).any() or (under > 0).any() or (wrong > tol).any()):
-                return x
             if (wrong > tol).any():  # a bound that pulls: let it go
                 k = int(np.argmax(wrong))
                 upper = np.delete(upper, k) if k < len(upper) else upper
@@ -266,6 +269,15 @@ class ForceQP:
             self.active = (upper, lower)
             self.kkt = None
         return None
+
+    def _kkt_holds(self, cx: list[float], nu: list[float], tol: float) -> bool:
+        """Whether ``C x`` (as floats) lies within the bounds widened by ``tol`` and the active rows'
+        multipliers ``nu`` have their signs (to ``tol``): the test ``not ((cx - u_tol > 0).any() or (l_tol -
+        cx > 0).any() or (nu * nu_sign > tol).any())`` in plain floats (15 rows: a few numpy calls cost more)."""
+        for c, u, l in zip(cx, self.u_tol_list, self.l_tol_list):
+            if c - u > 0.0 or l - c > 0.0:
+                return False
+        return all(not v * sign > tol for v, sign in zip(nu, self.nu_sign_list))
 
     def _kkt_solve(self, b: Array, tol: float) -> tuple[Array, Array] | None:
         """(x (3 ka,), multipliers of the active rows) of the equality-constrained QP on the stored active
@@ -297,6 +309,8 @@ class ForceQP:
             self.u_tol, self.l_tol = self.u + tol, self.l - tol
             # Multiplier signs: >= 0 on upper bounds, <= 0 on lower bounds (H x + A^T y + C_a^T nu = 0).
             self.nu_sign = np.concatenate([-np.ones(len(upper)), np.ones(len(lower))])
+            self.u_tol_list, self.l_tol_list = self.u_tol.tolist(), self.l_tol.tolist()
+            self.nu_sign_list = self.nu_sign.tolist()
         self.kkt_rhs[nv : nv + ne] = b
         sol: Array = dgetrs(*self.kkt, self.kkt_rhs)[0]
         return sol[:nv], sol[nv + ne :]

@@ -34,6 +34,7 @@ conversions are :func:`quat_xyzw_to_wxyz` and :func:`quat_wxyz_to_xyzw`.
 from __future__ import annotations
 
 import logging
+import math
 import pathlib
 import re
 
@@ -96,6 +97,14 @@ def quat_wxyz_to_xyzw(q: ArrayLike) -> Array:
     """(4,) MuJoCo quaternion (w, x, y, z) -> the project's (x, y, z, w)."""
     v = as_array(q, (4,), "q")
     return np.array([v[1], v[2], v[3], v[0]])
+
+
+def _as_slice(index: Array) -> slice | Array:
+    """``index`` (n,) as the equivalent slice when it is a contiguous ascending range; else unchanged."""
+    start = int(index[0])
+    if np.array_equal(index, np.arange(start, start + len(index))):
+        return slice(start, start + len(index))
+    return index
 
 
 # ------------------------------------------------------------------ building
@@ -249,6 +258,13 @@ class MujocoScene:
         self.torque_limit = TORQUE_LIMIT.copy()
         for arr in (self.qpos_adr, self.qvel_adr, self.actuator_ids, self.site_ids, self.torque_limit):
             arr.setflags(write=False)
+        # Views of MjData's buffers (fixed for the life of ``data``) and slices for the fast readers: the
+        # finger joints and motors are contiguous in every scene build_scene makes; index arrays otherwise.
+        self._qpos, self._qvel, self._ctrl = self.data.qpos, self.data.qvel, self.data.ctrl
+        self._q_index: slice | Array = _as_slice(self.qpos_adr)
+        self._dq_index: slice | Array = _as_slice(self.qvel_adr)
+        self._ctrl_index: slice | Array = _as_slice(self.actuator_ids)
+        self._quat_xyzw = np.array([self._obj_qadr + 4, self._obj_qadr + 5, self._obj_qadr + 6, self._obj_qadr + 3])
 
     # ------------------------------------------------------------- state
     def reset(self, q: ArrayLike, dq: ArrayLike | None = None, object_pose: Pose | None = None) -> None:
@@ -281,9 +297,14 @@ class MujocoScene:
         self.data.ctrl[self.actuator_ids] = applied
         return applied
 
+    def set_torques_unchecked(self, tau: Array) -> None:
+        """:meth:`set_torques` for hot loops: ``tau`` a finite float64 (9,) array [N m] within the motor
+        limits already (not checked, not clipped)."""
+        self._ctrl[self._ctrl_index] = tau
+
     def step(self, n: int = 1) -> None:
         """Advance ``n`` steps of ``model.opt.timestep`` seconds, holding the current torques."""
-        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        if (n.__class__ is not int and (isinstance(n, bool) or not isinstance(n, (int, np.integer)))) or n < 1:
             raise InvalidInputError(f"n must be a positive integer, got {n!r}")
         mujoco.mj_step(self.model, self.data, int(n))
 
@@ -295,24 +316,31 @@ class MujocoScene:
 
     def joint_positions(self) -> Array:
         """(9,) joint positions [rad] (a copy)."""
-        q: Array = self.data.qpos[self.qpos_adr]
+        q: Array = self._qpos[self._q_index].copy()
         return q
 
     def joint_velocities(self) -> Array:
         """(9,) joint velocities [rad/s] (a copy)."""
-        dq: Array = self.data.qvel[self.qvel_adr]
+        dq: Array = self._qvel[self._dq_index].copy()
         return dq
 
     def object_pose(self) -> Pose:
-        """Pose of the object's centre in the world frame (orientation (x, y, z, w))."""
+        """Pose of the object's centre in the world frame (orientation (x, y, z, w), renormalised)."""
         a = self._obj_qadr
-        qpos = self.data.qpos
-        return Pose(qpos[a : a + 3].copy(), quat_wxyz_to_xyzw(qpos[a + 3 : a + 7]))
+        qpos = self._qpos
+        p: Array = qpos[a : a + 3].copy()
+        q: Array = qpos[self._quat_xyzw]
+        sq = q.dot(q)
+        # The checks of Pose() in two comparisons; what fails them goes through Pose() (and its errors).
+        if not (abs(sq - 1.0) <= 1e-3 and math.isfinite(p.dot(p))):
+            return Pose(p, q)
+        q /= math.sqrt(sq)  # as np.linalg.norm: the square root of the same dot product
+        return Pose.unchecked(p, q)
 
     def object_velocity(self) -> Array:
         """(6,) object velocity: linear [m/s] (world frame), angular [rad/s] (object frame, MuJoCo's convention)."""
         a = self._obj_vadr
-        v: Array = self.data.qvel[a : a + 6].copy()
+        v: Array = self._qvel[a : a + 6].copy()
         return v
 
     def fingertip_positions(self) -> Array:

@@ -246,6 +246,17 @@ class TriFinger:
             J[k] = pin.getFrameJacobian(m, d, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
         return J
 
+    def fingertip_jacobians_unchecked(self, q: Array, out: Array | None = None) -> Array:
+        """:meth:`fingertip_jacobians` for hot loops: ``q`` a finite float64 (9,) array (not checked); the
+        Jacobians are written into ``out`` ((3, 3, 9) float64, C order) when given, and returned."""
+        m, d = self.model, self.data
+        pin.computeJointJacobians(m, d, q)
+        J = np.empty((3, 3, 9)) if out is None else out
+        frame_jacobian, frame = pin.getFrameJacobian, pin.LOCAL_WORLD_ALIGNED
+        for k, fid in enumerate(self.tip_frame_ids):
+            J[k] = frame_jacobian(m, d, fid, frame)[:3]
+        return J
+
     def gravity_torques(self, q: ArrayLike) -> Array:
         """(9,) joint torques [N m] that hold ``q`` (9,) against gravity (Pinocchio RNEA)."""
         tau: Array = pin.computeGeneralizedGravity(self.model, self.data, self.check_q(q)).copy()
@@ -255,6 +266,11 @@ class TriFinger:
         """(9,) joint torques [N m] for accelerations ``ddq`` [rad/s^2] at ``(q, dq)`` (RNEA, gravity included)."""
         m, d = self.model, self.data
         tau: Array = pin.rnea(m, d, self.check_q(q), self.check_q(dq, "dq"), self.check_q(ddq, "ddq")).copy()
+        return tau
+
+    def inverse_dynamics_unchecked(self, q: Array, dq: Array, ddq: Array) -> Array:
+        """:meth:`inverse_dynamics` for hot loops: finite float64 (9,) arrays (not checked); a new (9,) array."""
+        tau: Array = pin.rnea(self.model, self.data, q, dq, ddq)  # Pinocchio returns a new array
         return tau
 
     # ---------------------------------------------------------------- closed form
