@@ -21,7 +21,7 @@ Results go to ``benchmarks/results/bench_speed.json`` under the label given (``-
 before``) and one on the current code end up side by side.
 
 Usage: python benchmarks/bench_speed.py [--episodes cube:3:0,cuboid:2:0] [--duration 120] [--repeats 3]
-       [--label after] [--set control.force_period=0.01] [--no-pool]
+       [--label after] [--set control_period=0.001] [--no-pool]
 """
 
 from __future__ import annotations
@@ -45,47 +45,53 @@ from rrc_opt.model import mujoco_scene
 from rrc_opt.model.mujoco_scene import MujocoScene, build_scene
 
 
-def record_commands(spec: EpisodeSpec) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
-    """Run the episode once with every ``MujocoScene.step`` recorded: the commands (m, nu) before each step,
-    the step counts (m,), and the episode's row."""
-    commands: list[np.ndarray] = []
-    counts: list[int] = []
-    step = MujocoScene.step
+def record_commands(spec: EpisodeSpec) -> tuple[list[tuple[np.ndarray, np.ndarray | None, int]], dict[str, Any]]:
+    """Run the episode once with every ``MujocoScene.advance`` recorded: (the motors' controls before it, the
+    control increment per step or None, the steps) per call, and the episode's row."""
+    calls: list[tuple[np.ndarray, np.ndarray | None, int]] = []
+    advance = MujocoScene.advance
 
-    def recording(self: MujocoScene, n: int = 1) -> None:
-        commands.append(self.data.ctrl.copy())
-        counts.append(int(n))
-        step(self, n)
+    def recording(self: MujocoScene, n: int, increment: np.ndarray | None, poses: np.ndarray) -> None:
+        calls.append((self.data.ctrl.copy(), None if increment is None else increment.copy(), int(n)))
+        advance(self, n, increment, poses)
 
-    mujoco_scene.MujocoScene.step = recording  # type: ignore[method-assign]
+    mujoco_scene.MujocoScene.advance = recording  # type: ignore[method-assign]
     try:
         row = run_episode(spec)
     finally:
-        mujoco_scene.MujocoScene.step = step  # type: ignore[method-assign]
-    return np.array(commands), np.array(counts, dtype=int), row
+        mujoco_scene.MujocoScene.advance = advance  # type: ignore[method-assign]
+    return calls, row
 
 
-def replay(scene: MujocoScene, spec: EpisodeSpec, commands: np.ndarray,
-           counts: np.ndarray) -> tuple[float, float, np.ndarray]:
-    """Wall and CPU time [s] of the bare replay of ``commands`` from the episode's start, and the object's
-    final position (m)."""
+def replay(scene: MujocoScene, spec: EpisodeSpec,
+           calls: list[tuple[np.ndarray, np.ndarray | None, int]]) -> tuple[float, float, np.ndarray]:
+    """Wall and CPU time [s] of the bare replay of the recorded controls from the episode's start (``mj_step``
+    and the control updates alone, with the episode's joint PD gains), and the object's final position (m)."""
     state, _ = episode_problem(spec.obj, spec.level, spec.index, spec.base_seed)
+    control = spec.options().control
+    scene.set_pd_gains(control.kp, control.kd)
     scene.reset(state.q, state.dq, state.object_pose)
     m, d = scene.model, scene.data
     ctrl = d.ctrl
     step = mujoco.mj_step
     t0, c0 = time.perf_counter(), time.process_time()
-    for u, n in zip(commands, counts.tolist()):
+    for u, inc, n in calls:
         ctrl[:] = u
-        step(m, d, n)
+        if inc is None:
+            for _ in range(n):
+                step(m, d)
+        else:
+            for _ in range(n):
+                step(m, d)
+                ctrl += inc
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     return wall, cpu, scene.object_pose().position.copy()
 
 
 def bench_episode(spec: EpisodeSpec, repeats: int) -> dict[str, Any]:
-    commands, counts, row = record_commands(spec)
+    calls, row = record_commands(spec)
     final = sweep._SCENES[spec.obj].object_pose().position.copy()  # the scene run_episode ran on
-    steps = int(counts.sum())
+    steps = sum(n for _, _, n in calls)
     if row["status"] != "ok" or steps != row["steps"]:
         raise RuntimeError(f"episode {spec} failed or its steps were not all recorded: {row}")
     rows, cpu = [], []
@@ -99,7 +105,7 @@ def bench_episode(spec: EpisodeSpec, repeats: int) -> dict[str, Any]:
     scene = build_scene(spec.obj)
     physics, physics_cpu, offset = [], [], 0.0
     for _ in range(repeats):
-        wall, c, end = replay(scene, spec, commands, counts)
+        wall, c, end = replay(scene, spec, calls)
         physics.append(wall)
         physics_cpu.append(c)
         offset = max(offset, float(np.linalg.norm(end - final)))
@@ -154,7 +160,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--label", default="after")
     parser.add_argument("--set", action="append", default=[], metavar="PATH=VALUE",
-                        help="an option override of every episode, e.g. control.force_period=0.01")
+                        help="an option override of every episode, e.g. control_period=0.001")
     parser.add_argument("--no-pool", action="store_true")
     args = parser.parse_args()
     overrides = tuple(sorted(parse_override(text) for text in args.set))

@@ -42,6 +42,7 @@ __all__ = [
     "validate_goal",
     "evaluate_state",
     "goal_cost",
+    "goal_costs",
     "orientation_error",
     "resting_faces",
     "bounding_radius",
@@ -279,6 +280,34 @@ def goal_cost(goal: Goal) -> Callable[[ArrayLike, ArrayLike], float]:
         return (pos + ang / math.pi) / 2.0
 
     return cost
+
+
+def goal_costs(goal: Goal) -> Callable[[Array, Array], Array]:
+    """:func:`goal_cost` for many poses at once: ``costs(positions (n, 3), quaternions (n, 4) (x, y, z, w))
+    -> (n,)``, the same formulas vectorised (equal to :func:`goal_cost` to rounding; the quaternions are
+    normalised first)."""
+    if not isinstance(goal, Goal):
+        raise InvalidInputError(f"goal must be a Goal, got {type(goal).__name__}")
+    g = goal.pose.position
+    gq = goal.pose.orientation
+    level4, long_axis = goal.level == 4, goal.obj.long_axis_cost
+    axis = goal.pose.rotation[:, 1]
+
+    def costs(P: Array, Q: Array) -> Array:
+        d = P - g
+        pos = (np.hypot(d[:, 0], d[:, 1]) / (2 * ARENA_RADIUS) + np.abs(d[:, 2]) / MAX_HEIGHT) / 2.0
+        if not level4:
+            return np.asarray(pos, dtype=float)
+        Q = Q / np.linalg.norm(Q, axis=1, keepdims=True)
+        if long_axis:
+            x, y, z, w = Q.T
+            c = 2 * (x * y - z * w) * axis[0] + (1 - 2 * (x * x + z * z)) * axis[1] + 2 * (y * z + x * w) * axis[2]
+            ang = np.arccos(np.clip(c, -1.0, 1.0))
+        else:
+            ang = rotation_angle(Q, gq)
+        return np.asarray((pos + ang / math.pi) / 2.0, dtype=float)
+
+    return costs
 
 
 def evaluate_state(goal: Goal, pose: Pose) -> float:

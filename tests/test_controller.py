@@ -277,35 +277,26 @@ def test_unchecked_torques_are_the_checked_ones(robot):
         np.testing.assert_array_equal(fast.last_forces, checked.last_forces)
 
 
-def test_force_period_holds_the_fingertip_force_torques(robot):
-    """With ControlOptions.force_period = 5 control steps, J(q)^T f is computed at the first step and every
-    fifth after it, and the steps between apply it again, scaled by their force scale; the PD and inverse
-    dynamics follow every step. A step without forces drops the held torques."""
+def test_feedforward_and_joint_pd_make_the_torques(robot):
+    """torques_unchecked = clip(feedforward_unchecked + kp (q_ref - q) + kd (dq_ref - dq)): the split the
+    episode loop uses when MuJoCo runs the joint PD."""
     rng = np.random.default_rng(8)
     pose, grasp = next(_three_finger_grasps(robot, CUBE, rng, 5))
-    gains = dict(kp=1.0, kd=0.0)
-    held = GraspController(robot, CUBE.mass, CUBE.friction, ControlOptions(force_period=0.005, **gains))
-    each = GraspController(robot, CUBE.mass, CUBE.friction, ControlOptions(**gains))
-    assert held.force_steps == 5 and each.force_steps == 1
-    assert GraspController(robot, CUBE.mass, CUBE.friction, ControlOptions(force_period=0.0004)).force_steps == 1
-    assert GraspController(robot, CUBE.mass, CUBE.friction, ControlOptions(force_period=0.01),
-                           timestep=0.002).force_steps == 5
-    tau_f = np.zeros(9)
-    for i in range(16):
-        q = grasp.q + rng.normal(scale=0.005, size=9)
-        scale = 0.5 if i % 4 == 3 else 1.0
-        free = each.torques(q, np.zeros(9), grasp.q)  # PD and inverse dynamics alone
-        fresh = each.torques(q, np.zeros(9), grasp.q, grasp=grasp, object_pose=pose) - free  # this step's J^T f
-        if i == 12:
-            held.torques(q, np.zeros(9), grasp.q)  # no forces: the next step computes them again
-        tau = held.torques(q, np.zeros(9), grasp.q, grasp=grasp, object_pose=pose, force_scale=scale)
-        assert np.abs(tau).max() < 0.396  # (nothing clipped)
-        if i in (0, 5, 10, 12):
-            tau_f = fresh
-        else:
-            assert np.abs(fresh - tau_f).max() > 1e-9  # held: the torques of the last update
-        np.testing.assert_allclose(tau - free, scale * tau_f, rtol=0, atol=1e-15)
-    with pytest.raises(InvalidInputError):
-        ControlOptions(force_period=-0.001)
-    with pytest.raises(InvalidInputError):
-        GraspController(robot, CUBE.mass, CUBE.friction, timestep=0.0)
+    options = ControlOptions(kp=3.0, kd=0.02)
+    ctrl = GraspController(robot, CUBE.mass, CUBE.friction, options)
+    twin = GraspController(robot, CUBE.mass, CUBE.friction, options)
+    for i in range(30):
+        q = grasp.q + rng.normal(scale=0.01, size=9)
+        dq, dq_ref, ddq_ref = rng.normal(scale=0.1, size=(3, 9))
+        g = None if i % 5 == 4 else grasp
+        tau = ctrl.torques_unchecked(q, dq, grasp.q, dq_ref, ddq_ref, g, pose, None, 0.5 + (i % 2) / 2)
+        ff = twin.feedforward_unchecked(q, dq_ref, ddq_ref, g, pose, None, 0.5 + (i % 2) / 2)
+        pd = ff + options.kp * (grasp.q - q) + options.kd * (dq_ref - dq)
+        np.testing.assert_allclose(tau, np.clip(pd, -0.396, 0.396), rtol=0, atol=1e-15)
+        id_only = robot.inverse_dynamics(q, dq_ref, ddq_ref)
+        if g is None:
+            np.testing.assert_array_equal(ff, id_only)
+        else:  # the fingertip forces' torques, by the checked Jacobians
+            J = robot.fingertip_jacobians(q)
+            f = twin.last_forces * (0.5 + (i % 2) / 2)
+            np.testing.assert_allclose(ff - id_only, sum(J[k].T @ f[k] for k in grasp.fingers), atol=1e-12)

@@ -386,7 +386,7 @@ def test_same_contacts_fast_path_matches_cold_solves():
 @pytest.mark.parametrize("active", [None, [True, True, False]])
 def test_unchecked_solve_gives_the_forces_of_solve(active):
     """solve_unchecked on a grasp's arrays, step after step, gives the forces of solve on a twin distributor
-    fed the same sequence, to the bit (None where solve finds none)."""
+    fed the same sequence, to the solver's tolerance (None where solve finds none)."""
     from rrc_opt.grasp.sampler import heuristic_contacts
 
     rng = np.random.default_rng(9)
@@ -410,5 +410,7 @@ def test_unchecked_solve_gives_the_forces_of_solve(active):
         assert (got is not None) == ref.found
         if got is not None:
             found += 1
-            np.testing.assert_array_equal(got, ref.forces)
+            # Where ProxSuite runs (the infeasible wrenches and the steps after them) its iterates depend on the
+            # alignment of its work arrays, which differs between two instances: equal to its tolerance.
+            np.testing.assert_allclose(got, ref.forces, rtol=0, atol=1e-7)
     assert found > 150

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from rrc_opt import CUBE, CUBOID, InvalidInputError, Pose, State, sample_goal, sample_initial_pose
+from rrc_opt import CUBE, CUBOID, InvalidInputError, Pose, State, evaluate_state, sample_goal, sample_initial_pose
 from rrc_opt.control import ControlOptions, EpisodeOptions, plan_and_execute
 from rrc_opt.control.episode import orientation_correction
 from rrc_opt.model.mujoco_scene import build_scene
@@ -179,3 +179,21 @@ def test_cube_level_4_episode_aligns_in_tilts_and_turns(robot, scene):
     assert np.hypot(*first.positions[0][:2]) < 0.03 and abs(first.positions[0][2] - CUBE.min_height) < 2e-3
     assert "trajectory done; holding" in texts
 
+
+
+def test_reward_is_the_cost_summed_over_every_step():
+    """The episode's reward, summed per control period from the scene's buffer, is minus the RRC cost of
+    the object's pose after each of the 1 kHz steps, as an independent recording of every step gives it;
+    and the first step within 0.02 is the reach time."""
+    from rrc_opt.evaluation import EpisodeSpec
+    from rrc_opt.evaluation.recording import record_episode
+
+    spec = EpisodeSpec("cube", 1, 0, duration=3.0)  # reaches its goal at about 2.2 s
+    rec = record_episode(spec, interval=0.001)
+    steps = rec.result.steps
+    assert steps == 3000 and len(rec.times) == steps + 1  # the start, then every step
+    costs = [evaluate_state(rec.goal, Pose(p, q)) for p, q in zip(rec.object_positions[1:],
+                                                                     rec.object_orientations[1:])]
+    assert rec.result.reward == pytest.approx(-float(np.sum(costs)), rel=1e-9)
+    within = np.flatnonzero(np.array(costs) <= 0.02)
+    assert len(within) and rec.result.reach_time == pytest.approx((within[0] + 1) * 0.001)

@@ -36,8 +36,9 @@ def test_structure(scene, robot):
     np.testing.assert_array_equal(m.jnt_range[jids, 0], robot.model.lowerPositionLimit)
     np.testing.assert_array_equal(m.jnt_range[jids, 1], robot.model.upperPositionLimit)
     assert m.jnt_limited[jids].all()
-    np.testing.assert_array_equal(m.actuator_ctrlrange, np.tile([-0.396, 0.396], (9, 1)))
-    assert m.actuator_ctrllimited.all()
+    np.testing.assert_array_equal(m.actuator_forcerange, np.tile([-0.396, 0.396], (9, 1)))
+    assert m.actuator_forcelimited.all() and not m.actuator_ctrllimited.any()
+    assert scene.pd_gains == (0.0, 0.0)  # plain torque motors
     body = m.body("object").id
     assert m.body_mass[body] == pytest.approx(CUBE.mass)
     np.testing.assert_allclose(m.body_inertia[body], np.diag(CUBE.inertia), rtol=1e-12)
@@ -249,3 +250,56 @@ def test_fast_readers_and_unchecked_torques(scene, robot):
     with pytest.raises(InvalidInputError, match="unit quaternion"):
         scene.object_pose()
     scene.reset(robot.default_q)
+
+
+def test_motor_force_is_clamped_to_the_torque_limit(scene, robot):
+    """Controls beyond the limit (set_torques_unchecked does not clip) give the limit's torque: the same
+    motion as the clipped control."""
+    ends = []
+    for u in (np.full(9, 5.0), np.full(9, 0.396)):
+        scene.reset(robot.default_q)
+        scene.set_torques_unchecked(u)
+        scene.step(50)
+        ends.append(scene.joint_positions())
+        np.testing.assert_allclose(scene.data.actuator_force, 0.396)
+    np.testing.assert_array_equal(ends[0], ends[1])
+
+
+@pytest.mark.parametrize("k", [1, 4])
+def test_scene_pd_is_the_python_pd_loop(robot, k):
+    """set_pd_gains + advance with a moving set point give the steps of a Python loop that computes
+    clip(tau_ff + kp (q_ref(t) - q) + kd (dq_ref - dq)) before every step (to rounding); the object's qpos
+    after each step goes to the buffer; the gains go back to zero."""
+    kp, kd = 4.0, 0.03
+    rng = np.random.default_rng(k)
+    loop, pd = build_scene("cube"), build_scene("cube")
+    q0 = robot.default_q
+    dq_ref, ddq_ref = rng.normal(scale=0.3, size=(2, 9))
+    tau_ff = rng.normal(scale=0.2, size=9)
+    for sc in (loop, pd):
+        sc.reset(q0, object_pose=Pose([0.0, 0.0, 0.1]))  # the object falls: its qpos changes every step
+    pd.set_pd_gains(kp, kd)
+    assert pd.pd_gains == (kp, kd) and loop.pd_gains == (0.0, 0.0)
+    dt = float(pd.model.opt.timestep)
+    poses = np.zeros((k, 7))
+    a = pd.model.jnt_qposadr[pd.model.joint("object_joint").id]
+    saturated = 0
+    for period in range(60):
+        t0 = period * k * dt
+        pd.set_torques_unchecked(tau_ff + kp * (q0 + t0 * dq_ref) + kd * (dq_ref + t0 * ddq_ref))
+        pd.advance(k, dt * (kp * dq_ref + kd * ddq_ref), poses)
+        for j in range(k):
+            t = t0 + j * dt
+            tau = tau_ff + kp * (q0 + t * dq_ref - loop.joint_positions()) + kd * (
+                dq_ref + t * ddq_ref - loop.joint_velocities())
+            saturated += int(np.any(np.abs(tau) > 0.396))
+            loop.set_torques(tau)
+            loop.step()
+            np.testing.assert_allclose(poses[j], loop.data.qpos[a : a + 7], atol=1e-12)
+        np.testing.assert_allclose(pd.joint_positions(), loop.joint_positions(), atol=1e-12)
+        np.testing.assert_allclose(pd.joint_velocities(), loop.joint_velocities(), atol=1e-9)
+    assert saturated > 0  # the clamp was exercised
+    pd.set_pd_gains(0.0, 0.0)
+    assert pd.pd_gains == (0.0, 0.0)
+    with pytest.raises(InvalidInputError):
+        pd.set_pd_gains(-1.0, 0.0)

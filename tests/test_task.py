@@ -5,7 +5,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from rrc_opt import CUBE, CUBOID, Goal, InvalidInputError, Pose, State, evaluate_state, sample_goal, sample_initial_pose
-from rrc_opt.task import orientation_error
+from rrc_opt.task import goal_cost, goal_costs, orientation_error
 from rrc_opt.workspace import ARENA_RADIUS, MAX_HEIGHT
 
 
@@ -148,3 +148,22 @@ def test_orientation_error_range():
     for _ in range(100):
         e = orientation_error(g, Rotation.random(random_state=rng).as_quat())
         assert 0.0 <= e <= 1.0
+
+
+@pytest.mark.parametrize("obj", [CUBE, CUBOID])
+@pytest.mark.parametrize("level", [1, 2, 3, 4])
+def test_vectorised_costs_are_the_scalar_cost(obj, level):
+    """goal_costs on a batch of poses (quaternions slightly off unit, as a simulator keeps them) equals
+    goal_cost pose by pose on the normalised quaternions."""
+    rng = np.random.default_rng(level)
+    goal = sample_goal(level, obj, rng)
+    P = rng.uniform([-0.2, -0.2, 0.0], [0.2, 0.2, 0.1], size=(50, 3))
+    Q = Rotation.random(50, random_state=rng).as_quat() * rng.uniform(0.999, 1.001, size=(50, 1))
+    Q[0] = goal.pose.orientation  # at the goal's orientation: angle 0
+    P[0] = goal.pose.position
+    scalar = goal_cost(goal)
+    expected = [scalar(p, q / np.linalg.norm(q)) for p, q in zip(P, Q)]
+    np.testing.assert_allclose(goal_costs(goal)(P, Q), expected, rtol=1e-12, atol=1e-12)
+    assert goal_costs(goal)(P[:1], Q[:1])[0] == pytest.approx(0.0, abs=1e-8)  # acos near 1: sqrt(eps)
+    with pytest.raises(InvalidInputError):
+        goal_costs("goal")

@@ -96,11 +96,6 @@ class ControlOptions:
         kd_rot: object angular velocity feedback gain [N m s/rad].
         force_control: apply the fingertip forces while holding (False: PD tracking of the joint reference
             alone, the RRC 2020 system's Phase 3 controller).
-        force_period: period [s] of the fingertip-force torques ``sum_k J_k(q)^T f_k`` while holding: they
-            are recomputed (the wrench, its distribution over the contacts, the Jacobians) at most this often
-            and held in between, scaled by each step's force scale, while the PD and inverse-dynamics terms
-            run every step. 0 (the default): every control step. Values up to the control period
-            (``timestep`` of :class:`GraspController`) also mean every step.
     """
 
     kp: float = 10.0
@@ -113,13 +108,11 @@ class ControlOptions:
     kp_rot: float = 0.0
     kd_rot: float = 0.0
     force_control: bool = True
-    force_period: float = 0.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.force_control, bool):
             raise InvalidInputError(f"ControlOptions.force_control must be a bool, got {self.force_control!r}")
-        for name in ("kp", "kd", "min_normal_force", "max_tip_force", "kp_pos", "kd_pos", "kp_rot", "kd_rot",
-                     "force_period"):
+        for name in ("kp", "kd", "min_normal_force", "max_tip_force", "kp_pos", "kd_pos", "kp_rot", "kd_rot"):
             number(getattr(self, name), f"ControlOptions.{name}")
         if self.friction is not None:
             number(self.friction, "ControlOptions.friction", strict=True)
@@ -137,20 +130,14 @@ class GraspController:
         mass: object mass [kg].
         friction: the object's friction coefficient (used unless ``options.friction`` is set).
         options: :class:`ControlOptions`.
-        timestep: the control period [s]: the time between two calls of :meth:`torques` (only
-            ``options.force_period`` depends on it).
     """
 
-    def __init__(self, robot: TriFinger, mass: float, friction: float, options: ControlOptions | None = None,
-                 *, timestep: float = 0.001):
+    def __init__(self, robot: TriFinger, mass: float, friction: float, options: ControlOptions | None = None):
         self.robot = robot
         self.options = options or ControlOptions()
         if not isinstance(self.options, ControlOptions):
             raise InvalidInputError(f"options must be ControlOptions, got {type(self.options).__name__}")
         self.mass = number(mass, "mass [kg]", strict=True)
-        self.timestep = number(timestep, "timestep [s]", strict=True)
-        # Control steps per update of the fingertip-force torques (ControlOptions.force_period).
-        self.force_steps = max(1, int(round(self.options.force_period / self.timestep)))
         mu = self.options.friction if self.options.friction is not None else float(friction)
         self.distributor = WrenchDistributor(3, mu=mu, min_normal_force=self.options.min_normal_force)
         self.last_forces = np.zeros((3, 3))
@@ -174,9 +161,6 @@ class GraspController:
         self._tau_low = -TORQUE_LIMIT
         self._tau_high = TORQUE_LIMIT
         self._fingers: tuple[Grasp | None, tuple[int, ...]] = (None, ())
-        # The fingertip-force torques held between updates (force_steps > 1): grasp, torques (9,), steps left.
-        self._held: tuple[Grasp, Array] | None = None
-        self._held_left = 0
 
     def wrench(self, object_pose: Pose, object_acceleration: ArrayLike | None = None,
                object_velocity: ArrayLike | None = None,
@@ -323,50 +307,38 @@ class GraspController:
         o = self.options
         if dq_ref is None:
             dq_ref = self._zero9
-        tau = self.robot.inverse_dynamics_unchecked(q, dq_ref, self._zero9 if ddq_ref is None else ddq_ref)
+        tau = self.feedforward_unchecked(q, dq_ref, ddq_ref, grasp, object_pose, object_acceleration, force_scale,
+                                         object_velocity, reference)
         e = q_ref - q
         e *= o.kp
         tau += e
         e = dq_ref - dq
         e *= o.kd
         tau += e
-        if grasp is not None and force_scale > 0.0 and o.force_control:
-            assert object_pose is not None  # checked by torques()
-            acc, vel = object_acceleration, object_velocity
-            if self.force_steps > 1:
-                tau += self._held_force_torques(q, grasp, object_pose, acc, vel, reference) * float(force_scale)
-            else:
-                f = self._tip_forces(grasp, object_pose, acc, vel, reference)
-                if force_scale != 1.0:
-                    f = f * float(force_scale)
-                J = self.robot.fingertip_jacobians_unchecked(q, self._J)
-                fingers = self._fingers[1] if self._fingers[0] is grasp else self._remember_fingers(grasp)
-                for k in fingers:
-                    tau += J[k].T @ f[k]
-        else:
-            self._held = None
         np.maximum(tau, self._tau_low, out=tau)
         np.minimum(tau, self._tau_high, out=tau)  # np.clip's numbers
         return tau
 
-    def _held_force_torques(self, qm: Array, grasp: Grasp, object_pose: Pose, acc: Array | None, vel: Array | None,
-                            reference: ObjectReference | None) -> Array:
-        """The fingertip-force torques ``sum_k J_k(q)^T f_k`` (9,) [N m] at full force scale, recomputed every
-        :attr:`force_steps` calls (and for a new grasp), the last ones otherwise (``ControlOptions.force_period``)."""
-        held = self._held
-        if held is not None and held[0] is grasp and self._held_left > 0:
-            self._held_left -= 1
-            return held[1]
-        f = self._tip_forces(grasp, object_pose, acc, vel, reference)
-        J = self.robot.fingertip_jacobians_unchecked(qm, self._J)
-        fingers = self._fingers[1] if self._fingers[0] is grasp else self._remember_fingers(grasp)
-        tau_f = np.zeros(9)
-        for k in fingers:
-            tau_f += J[k].T @ f[k]
-        tau_f.setflags(write=False)
-        self._held = (grasp, tau_f)
-        self._held_left = self.force_steps - 1
-        return tau_f
+    def feedforward_unchecked(self, q: Array, dq_ref: Array | None = None, ddq_ref: Array | None = None,
+                              grasp: Grasp | None = None, object_pose: Pose | None = None,
+                              object_acceleration: Array | None = None, force_scale: float = 1.0,
+                              object_velocity: Array | None = None,
+                              reference: ObjectReference | None = None) -> Array:
+        """The torques of :meth:`torques_unchecked` without the joint PD terms and not clipped: inverse
+        dynamics at the reference plus the fingertip forces' ``sum_k J_k(q)^T f_k``; a new (9,) array [N m].
+        For a loop whose joint PD runs elsewhere (:meth:`~rrc_opt.model.mujoco_scene.MujocoScene.set_pd_gains`)."""
+        tau = self.robot.inverse_dynamics_unchecked(q, self._zero9 if dq_ref is None else dq_ref,
+                                                    self._zero9 if ddq_ref is None else ddq_ref)
+        if grasp is not None and force_scale > 0.0 and self.options.force_control:
+            assert object_pose is not None  # checked by torques()
+            f = self._tip_forces(grasp, object_pose, object_acceleration, object_velocity, reference)
+            if force_scale != 1.0:
+                f = f * float(force_scale)
+            J = self.robot.fingertip_jacobians_unchecked(q, self._J)
+            fingers = self._fingers[1] if self._fingers[0] is grasp else self._remember_fingers(grasp)
+            for k in fingers:
+                tau += J[k].T @ f[k]
+        return tau
 
     def _remember_fingers(self, grasp: Grasp) -> tuple[int, ...]:
         """The active fingers of ``grasp`` (kept for the next steps, which hold the same grasp)."""

@@ -48,7 +48,7 @@ lies within ``align_tolerance`` (RRC cost) of that already, in steps that one
 grasp can make (90 degree tilts and bounded turns about the vertical, each
 planned, carried out and released: :func:`~rrc_opt.task.alignment_steps`).
 
-The reward is the RRC one: minus the sum over all control steps of the
+The reward is the RRC one: minus the sum over all simulation steps (1 kHz) of the
 per-step cost (:func:`~rrc_opt.evaluate_state`).
 """
 

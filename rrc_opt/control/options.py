@@ -44,6 +44,11 @@ class EpisodeOptions:
         max_preliminary: move-to-centre and align plans per episode at most; then the plans go to the goal.
         carry_height: a goal on the floor (level 1, and move-to-centre) is planned this much [m] higher; the
             object is then lowered onto the floor and released (0: plan along the floor).
+        control_period: period [s] of the controller (a multiple of the simulation step, rounded to the
+            nearest; at least one step): the inverse dynamics, the fingertip forces and the joint set point
+            are computed once per period, while the joint PD law runs in the simulation at every step, its set
+            point moving on at the reference's velocity in between. One simulation step reproduces a
+            controller that computes everything every step.
         stop_at: end the episode early at the first event whose text starts with this (None: run the
             whole ``duration``); the reward then covers the steps run.
     """
@@ -67,6 +72,7 @@ class EpisodeOptions:
     align_tolerance: float | None = 0.05
     carry_height: float = 0.015
     max_preliminary: int = 5
+    control_period: float = 0.005
     stop_at: str | None = None
 
     def __post_init__(self) -> None:
@@ -74,7 +80,7 @@ class EpisodeOptions:
             raise InvalidInputError(f"plan must be PlanOptions, got {type(self.plan).__name__}")
         if not isinstance(self.control, ControlOptions):
             raise InvalidInputError(f"control must be ControlOptions, got {type(self.control).__name__}")
-        for name in ("duration", "approach_time", "grasp_ramp", "drop_distance", "settle_time"):
+        for name in ("duration", "approach_time", "grasp_ramp", "drop_distance", "settle_time", "control_period"):
             number(getattr(self, name), f"EpisodeOptions.{name}", strict=True)
         for name in ("approach_clearance", "approach_lift", "tip_period", "carry_height", "tip_max_rotation"):
             number(getattr(self, name), f"EpisodeOptions.{name}")

@@ -19,7 +19,7 @@ from ..model.mujoco_scene import MujocoScene
 from ..model.trifinger import TriFinger
 from ..planning import Plan, Planner
 from ..planning.alignment import alignment_steps
-from ..task import Goal, State, goal_cost
+from ..task import Goal, State, goal_cost, goal_costs
 from ..traj.trajectory import Trajectory
 from .controller import GraspController, ObjectReference
 from .options import EpisodeOptions
@@ -30,6 +30,12 @@ logger = logging.getLogger("rrc_opt.control.episode")
 logger.addHandler(logging.NullHandler())
 
 Array = NDArray[np.float64]
+
+_COST_BLOCK = 2000
+"""Steps whose object poses are kept before their costs are summed."""
+
+_XYZW = [4, 5, 6, 3]
+"""Columns of the quaternion (x, y, z, w) in an object ``qpos`` row (position, then MuJoCo's (w, x, y, z))."""
 
 REACH_COST = 0.02
 """Per-step RRC cost at or below which the object counts as at its goal (about 4 mm at levels 1-3)."""
@@ -86,10 +92,17 @@ class EpisodeRunner:
         self.robot: TriFinger = planner.robot
         self.n_steps = int(round(options.duration / sim.model.opt.timestep))
         self.dt = float(sim.model.opt.timestep)
-        self.ctrl = GraspController(self.robot, sim.obj.mass, sim.obj.friction, options.control, timestep=self.dt)
+        self.ctrl = GraspController(self.robot, sim.obj.mass, sim.obj.friction, options.control)
         c = options.control
         self.feedback = bool(c.kp_pos or c.kd_pos or c.kp_rot or c.kd_rot)  # object-pose references needed
         self.cost = goal_cost(goal)
+        self.costs = goal_costs(goal)
+        self.k = max(1, int(round(options.control_period / self.dt)))  # simulation steps per control period
+        # The object's qpos after each step, position and quaternion (w, x, y, z), until their costs are summed.
+        self._poses = np.empty((max(_COST_BLOCK, self.k), 7))
+        self._kept = 0  # rows of _poses not summed yet
+        self._kept_from = 0  # the step of the first of them
+        self._kp, self._kd = float(c.kp), float(c.kd)
         self.steps = 0
         self.pose = sim.object_pose()  # the object's pose after the last step
         self.total_cost = 0.0
@@ -119,41 +132,80 @@ class EpisodeRunner:
 
     def step(self, q_ref: Array, dq_ref: Array | None = None, ddq_ref: Array | None = None,
              grasp: Grasp | None = None, acc: Array | None = None, force_scale: float = 1.0,
-             reference: ObjectReference | None = None) -> Pose:
-        if self.steps >= self.n_steps:
+             reference: ObjectReference | None = None, n: int | None = None) -> Pose:
+        """One control period: the controller's feed-forward (inverse dynamics at the reference, fingertip
+        forces) and the joint set point at the reference (9,) ``q_ref``, ``dq_ref``, ``ddq_ref`` [rad, rad/s,
+        rad/s^2], then ``n`` simulation steps (default the period's; fewer at the episode's end) in which the
+        scene's joint PD tracks the set point moving on at ``dq_ref`` (and ``dq_ref`` at ``ddq_ref``). The
+        RRC cost is summed over every step. Returns the object's pose after the last step; raises
+        :class:`EpisodeOver` when no step is left."""
+        left = self.n_steps - self.steps
+        if left <= 0:
             raise EpisodeOver
+        k = self.k if n is None else n
+        if k > left:
+            k = left
         sim = self.sim
         vel = self.object_velocity() if reference is not None else None
-        # The loop's own arrays: the controller's and the scene's unchecked entry points (the same numbers;
-        # the torques are clipped to the motor limits by the controller).
-        tau = self.ctrl.torques_unchecked(sim.joint_positions(), sim.joint_velocities(), q_ref, dq_ref, ddq_ref,
-                                          grasp, self.pose, acc, force_scale, vel, reference)
-        sim.set_torques_unchecked(tau)
-        sim.step()
-        self.steps += 1
+        # The loop's own arrays: the controller's and the scene's unchecked entry points. The motors' controls
+        # are tau_ff + kp q_ref + kd dq_ref; the scene subtracts kp q + kd dq and clamps to the torque limit.
+        u = self.ctrl.feedforward_unchecked(sim.joint_positions(), dq_ref, ddq_ref, grasp, self.pose, acc,
+                                            force_scale, vel, reference)
+        kp, kd = self._kp, self._kd
+        u += kp * q_ref
+        increment = None
+        if dq_ref is not None:
+            u += kd * dq_ref
+            if k > 1:
+                increment = (self.dt * kp) * dq_ref
+                if ddq_ref is not None:
+                    increment += (self.dt * kd) * ddq_ref
+        sim.set_torques_unchecked(u)
+        kept = self._kept
+        if kept + k > len(self._poses):
+            self.sum_costs()
+            kept = 0
+        sim.advance(k, increment, self._poses[kept:])
+        self._kept = kept + k
+        self.steps += k
         self.pose = pose = sim.object_pose()
-        c = self.cost(pose.position, pose.orientation)
-        self.total_cost += c
-        if self.reach_step is None and c <= REACH_COST:
-            self.reach_step = self.steps
-        if self.steps % 10 == 0:
-            self.trace.append((self.steps * self.dt, c))
         return pose
 
+    def sum_costs(self) -> None:
+        """Add the RRC cost of the steps kept since the last call to ``total_cost``, ``reach_step`` and
+        ``trace`` (the costs are summed in blocks of steps, vectorised)."""
+        n, s0 = self._kept, self._kept_from
+        if n:
+            rows = self._poses[:n]
+            c = self.costs(rows[:, :3], rows[:, _XYZW])
+            self.total_cost += float(c.sum())
+            if self.reach_step is None:
+                hit = np.flatnonzero(c <= REACH_COST)
+                if len(hit):
+                    self.reach_step = s0 + int(hit[0]) + 1
+            first = 10 * (s0 // 10) + 10  # the cost every 10 steps
+            self.trace.extend(zip((np.arange(first, s0 + n + 1, 10) * self.dt).tolist(),
+                                  c[first - s0 - 1 :: 10].tolist()))
+        self._kept, self._kept_from = 0, s0 + n
+
+    def periods(self, n: int) -> list[tuple[int, int]]:
+        """``n`` simulation steps as control periods: (first step, steps) pairs."""
+        return [(i, min(self.k, n - i)) for i in range(0, n, self.k)]
+
     def hold(self, q_ref: Array, duration: float, grasp: Grasp | None = None) -> None:
-        for _ in range(max(1, int(round(duration / self.dt)))):
-            self.step(q_ref, grasp=grasp)
+        for _, k in self.periods(max(1, int(round(duration / self.dt)))):
+            self.step(q_ref, grasp=grasp, n=k)
 
     def move(self, q0: Array, q1: Array, duration: float, grasp: Grasp | None = None, force_scale: float = 0.0) -> None:
-        """Minimum-jerk joint move from q0 to q1."""
+        """Minimum-jerk joint move from q0 to q1 (the reference of each period at its first step's end)."""
         n = max(1, int(round(duration / self.dt)))
         d = q1 - q0
-        for i in range(1, n + 1):
-            u = i / n
+        for i, k in self.periods(n):
+            u = (i + 1) / n
             s = u**3 * (10 - 15 * u + 6 * u * u)
             sd = 30 * u * u * (1 - u) ** 2 / duration
             sdd = 60 * u * (1 - u) * (1 - 2 * u) / duration**2
-            self.step(q0 + s * d, sd * d, sdd * d, grasp, None, force_scale)
+            self.step(q0 + s * d, sd * d, sdd * d, grasp, None, force_scale, n=k)
 
     # -------------------------------------------------------------- phases
     def state(self) -> State:
@@ -201,8 +253,8 @@ class EpisodeRunner:
             q = q1
         self.hold(q, self.o.grasp_ramp)  # let the tips settle on the contacts
         n = max(1, int(round(self.o.grasp_ramp / self.dt)))
-        for i in range(1, n + 1):
-            self.step(q, grasp=grasp, force_scale=i / n)
+        for i, k in self.periods(n):  # each period at the scale of its end
+            self.step(q, grasp=grasp, force_scale=(i + k) / n, n=k)
 
     def track(self, ex: _Executable) -> bool:
         """Follow the trajectory; False when the object was dropped."""
@@ -218,10 +270,11 @@ class EpisodeRunner:
                 vel[i, 3:] = rotation_error(Q[i + 1], Q[i]) / self.dt
         g = ex.grasp
         drop = self.o.drop_distance
-        for i, (q, dq, ddq, p, a) in enumerate(zip(S["q"], S["dq"], S["ddq"], P, acc)):
-            ref = ObjectReference(Pose(p, Q[i]), vel[i], a) if self.feedback else None
-            pose = self.step(q, dq, ddq, g, a, reference=ref)
-            d = pose.position - p
+        Sq, Sdq, Sddq = S["q"], S["dq"], S["ddq"]
+        for i, k in self.periods(len(P)):  # one step per sample, a period from every k-th
+            ref = ObjectReference(Pose(P[i], Q[i]), vel[i], acc[i]) if self.feedback else None
+            pose = self.step(Sq[i], Sdq[i], Sddq[i], g, acc[i], reference=ref, n=k)
+            d = pose.position - P[i + k - 1]
             if math.sqrt(d @ d) > drop:  # np.linalg.norm's numbers
                 return False
         return True
@@ -234,14 +287,15 @@ class EpisodeRunner:
         period = max(1, int(round(self.o.tip_period / self.dt))) if self.o.tip_period > 0 else 0
         turn = self.o.tip_rotation_gain if self.goal.level == 4 else 0.0
         drop = self.o.drop_distance
-        i = 0
+        i, adjust_at = 0, period
         while True:
             pose = self.step(q_ref, grasp=g, reference=ObjectReference(held) if self.feedback else None)
-            i += 1
+            i += self.k
             d = pose.position - held.position
             if math.sqrt(d @ d) > drop:  # np.linalg.norm's numbers
                 return False
-            if period and i % period == 0 and (self.o.tip_gain > 0 or turn > 0):
+            if period and i >= adjust_at and (self.o.tip_gain > 0 or turn > 0):
+                adjust_at += period
                 shift = self.o.tip_gain * (self.goal.pose.position - pose.position)
                 tips = self.robot.fingertip_positions(q_ref)
                 quat = held.orientation
@@ -281,11 +335,12 @@ class EpisodeRunner:
         """Keep the fingers still until the episode ends; False when the object leaves the goal (re-plan)."""
         q = self.sim.joint_positions().copy()
         goal_position, drop = goal.pose.position, self.o.drop_distance
-        i = 0
+        i, check_at = 0, 100
         while True:
             pose = self.step(q)
-            i += 1
-            if i % 100 == 0:
+            i += self.k
+            if i >= check_at:  # every 100 steps
+                check_at += 100
                 d = pose.position - goal_position
                 if math.sqrt(d @ d) > drop:  # np.linalg.norm's numbers
                     return False
@@ -297,8 +352,8 @@ class EpisodeRunner:
         if grasp is not None:
             n = max(1, int(round(self.o.grasp_ramp / self.dt)))
             pose = self.sim.object_pose()
-            for i in range(n):
-                self.step(q, grasp=grasp, force_scale=1.0 - (i + 1) / n)
+            for i, k in self.periods(n):  # each period at the scale of its end
+                self.step(q, grasp=grasp, force_scale=1.0 - (i + k) / n, n=k)
             out = (grasp.normals @ pose.rotation.T) * self.o.approach_clearance  # inward normals: step back
             tips = self.robot.fingertip_positions(q)
             for targets in (tips - out, tips - out + [0.0, 0.0, self.o.approach_lift]):
@@ -340,6 +395,17 @@ class EpisodeRunner:
         return goal
 
     def run(self) -> None:
+        """The episode (see the module docstring), with the scene's joint PD on for its duration."""
+        sim = self.sim
+        gains = sim.pd_gains
+        sim.set_pd_gains(self._kp, self._kd)
+        try:
+            self._run()
+        finally:
+            sim.set_pd_gains(*gains)
+            self.sum_costs()
+
+    def _run(self) -> None:
         q_home = self.sim.joint_positions().copy()
         final_goal = self.goal
         uncounted = 0  # plans from outside the workspace (they do not count towards max_plans)

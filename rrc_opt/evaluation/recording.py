@@ -68,6 +68,15 @@ class RecordingScene(MujocoScene):
             if self._steps >= self._next_step():
                 self._keep()
 
+    def advance(self, n: int, increment: Array | None, poses: Array) -> None:
+        """:meth:`MujocoScene.advance <rrc_opt.model.mujoco_scene.MujocoScene.advance>`, keeping the state
+        when a kept time is reached."""
+        for j in range(n):
+            super().advance(1, increment, poses[j : j + 1])
+            self._steps += 1
+            if self._steps >= self._next_step():
+                self._keep()
+
     @property
     def object_qpos_address(self) -> int:
         """Address of the object's free joint in ``data.qpos`` (position (3,), then (w, x, y, z))."""

@@ -7,8 +7,11 @@ builder adds to the URDF import:
 - mesh paths: MuJoCo does not resolve ``package://``; every mesh file is
   rewritten to its absolute path in :func:`package_dir`, mapped by file name
   from the URDF's own mesh URIs (the names are unique there, which is checked);
-- one torque motor per finger joint, control range ±0.396 N m, in the
-  project's joint order (``data.ctrl[:9]``);
+- one actuator per finger joint, in the project's joint order (``data.ctrl[:9]``):
+  a torque motor whose force MuJoCo clamps to ±0.396 N m. It can also run a joint
+  PD law at every physics step (:meth:`MujocoScene.set_pd_gains`), so that a
+  controller updating its feed-forward less often still closes the joint loop at
+  the simulation rate, as the robot's own 1 kHz loop does;
 - viscous joint damping (the URDF has none);
 - the object: a body with a free joint and a box geom of the object's size,
   mass and inertia; its geom has contact priority, so its friction is the one
@@ -42,7 +45,7 @@ import mujoco  # type: ignore[import-untyped]  # the MuJoCo bindings ship no typ
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .._checks import as_array, positive
+from .._checks import as_array, number, positive
 from ..errors import InvalidInputError, ModelError
 from ..geometry import Pose
 from ..workspace import ARENA_RADIUS
@@ -175,8 +178,10 @@ def build_scene(
         joint.damping = [joint_damping, 0.0, 0.0]  # MuJoCo 4: (linear, quadratic, cubic)
         motor = spec.add_actuator(name=f"motor_{name}", target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
         motor.set_to_motor()
-        motor.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
-        motor.ctrlrange = [-TORQUE_LIMIT[0], TORQUE_LIMIT[0]]
+        motor.biastype = mujoco.mjtBias.mjBIAS_AFFINE  # force = ctrl + biasprm . (1, q, dq), zero until set_pd_gains
+        motor.ctrllimited = mujoco.mjtLimited.mjLIMITED_FALSE
+        motor.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        motor.forcerange = [-TORQUE_LIMIT[0], TORQUE_LIMIT[0]]
 
     robot = TriFinger.load()
     for n, fid in zip(FINGER_NAMES, robot.tip_frame_ids):
@@ -265,6 +270,9 @@ class MujocoScene:
         self._dq_index: slice | Array = _as_slice(self.qvel_adr)
         self._ctrl_index: slice | Array = _as_slice(self.actuator_ids)
         self._quat_xyzw = np.array([self._obj_qadr + 4, self._obj_qadr + 5, self._obj_qadr + 6, self._obj_qadr + 3])
+        self._motors: Array = self._ctrl[self._ctrl_index]  # a view when the motors are contiguous
+        self._motor_view = isinstance(self._ctrl_index, slice)
+        self._obj_slice = slice(self._obj_qadr, self._obj_qadr + 7)
 
     # ------------------------------------------------------------- state
     def reset(self, q: ArrayLike, dq: ArrayLike | None = None, object_pose: Pose | None = None) -> None:
@@ -298,9 +306,51 @@ class MujocoScene:
         return applied
 
     def set_torques_unchecked(self, tau: Array) -> None:
-        """:meth:`set_torques` for hot loops: ``tau`` a finite float64 (9,) array [N m] within the motor
-        limits already (not checked, not clipped)."""
+        """The motors' controls (9,) as they are, for hot loops: a finite float64 array, not checked and not
+        clipped (MuJoCo clamps the motors' forces to the torque limit). With zero PD gains (the default) they
+        are the joint torques [N m]; see :meth:`set_pd_gains` otherwise."""
         self._ctrl[self._ctrl_index] = tau
+
+    def set_pd_gains(self, kp: float, kd: float) -> None:
+        """Make each motor's force ``ctrl - kp q - kd dq`` [N m], clamped to the torque limit and evaluated by
+        MuJoCo at every step (a joint PD law whose set point and feed-forward are folded into ``ctrl``:
+        ``ctrl = tau_ff + kp q_ref + kd dq_ref``). ``kp`` [N m/rad] and ``kd`` [N m s/rad] >= 0; both zero
+        (the default of a new scene) make the motors plain torque motors again. The gains belong to the
+        model: every scene sharing it sees them."""
+        kp = number(kp, "kp [N m/rad]")
+        kd = number(kd, "kd [N m s/rad]")
+        bias = self.model.actuator_biasprm
+        bias[self.actuator_ids, 1] = -kp
+        bias[self.actuator_ids, 2] = -kd
+
+    @property
+    def pd_gains(self) -> tuple[float, float]:
+        """The motors' (kp, kd) of :meth:`set_pd_gains`."""
+        bias = self.model.actuator_biasprm[self.actuator_ids]
+        return 0.0 - float(bias[0, 1]), 0.0 - float(bias[0, 2])
+
+    def advance(self, n: int, increment: Array | None, poses: Array) -> None:
+        """``n`` >= 1 steps for a control loop (not checked): ``increment`` (9,) is added to the motors'
+        controls after each step (a set point moving at a constant rate; None: held), and the object's
+        ``qpos`` after each step, position (3,) and quaternion (w, x, y, z) as MuJoCo keeps it, goes to row
+        ``j`` of ``poses`` (at least (n, 7), float64)."""
+        m, d, qpos, s, step = self.model, self.data, self._qpos, self._obj_slice, mujoco.mj_step
+        if increment is None:
+            for j in range(n):
+                step(m, d)
+                poses[j] = qpos[s]
+        elif self._motor_view:
+            motors = self._motors
+            for j in range(n):
+                step(m, d)
+                poses[j] = qpos[s]
+                motors += increment
+        else:
+            ctrl, index = self._ctrl, self._ctrl_index
+            for j in range(n):
+                step(m, d)
+                poses[j] = qpos[s]
+                ctrl[index] += increment
 
     def step(self, n: int = 1) -> None:
         """Advance ``n`` steps of ``model.opt.timestep`` seconds, holding the current torques."""
@@ -378,7 +428,7 @@ class MujocoScene:
             [
                 f"bodies ({m.nbody}): {', '.join(bodies)}",
                 f"joints ({m.njnt}): 9 finger hinges + object free joint; nq={m.nq}, nv={m.nv}",
-                f"actuators ({m.nu}): torque motors, ctrlrange ±{self.torque_limit[0]} N m",
+                f"actuators ({m.nu}): torque motors, forcerange ±{self.torque_limit[0]} N m, PD gains {self.pd_gains}",
                 f"geoms: {m.ngeom}, meshes: {m.nmesh}; timestep {m.opt.timestep} s",
                 f"object: {self.obj.name}, size {self.obj.size.tolist()} m, mass {self.obj.mass} kg, "
                 f"friction {m.geom_friction[m.geom('object').id, 0]}",
