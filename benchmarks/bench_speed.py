@@ -42,7 +42,7 @@ from _timing import RESULTS, machine
 
 from rrc_opt.evaluation import EpisodeSpec, episode_problem, parse_override, run_episode, run_sweep, sweep
 from rrc_opt.model import mujoco_scene
-from rrc_opt.model.mujoco_scene import MujocoScene, build_scene
+from rrc_opt.model.mujoco_scene import MujocoScene
 
 
 def record_commands(spec: EpisodeSpec) -> tuple[list[tuple[np.ndarray, np.ndarray | None, int]], dict[str, Any]]:
@@ -90,7 +90,7 @@ def replay(scene: MujocoScene, spec: EpisodeSpec,
 
 def bench_episode(spec: EpisodeSpec, repeats: int) -> dict[str, Any]:
     calls, row = record_commands(spec)
-    final = sweep._SCENES[spec.obj].object_pose().position.copy()  # the scene run_episode ran on
+    final = sweep._SCENES[spec.obj, spec.options().scene].object_pose().position.copy()  # run_episode's scene
     steps = sum(n for _, _, n in calls)
     if row["status"] != "ok" or steps != row["steps"]:
         raise RuntimeError(f"episode {spec} failed or its steps were not all recorded: {row}")
@@ -102,7 +102,7 @@ def bench_episode(spec: EpisodeSpec, repeats: int) -> dict[str, Any]:
         if r["reward"] != row["reward"]:
             print(f"  note: reward {r['reward']!r}, the recorded run's {row['reward']!r}")
         rows.append(r)
-    scene = build_scene(spec.obj)
+    scene = spec.options().scene.build(spec.obj)
     physics, physics_cpu, offset = [], [], 0.0
     for _ in range(repeats):
         wall, c, end = replay(scene, spec, calls)

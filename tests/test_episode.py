@@ -74,8 +74,12 @@ def test_cube_level_2_episode_lifts_the_cube_to_the_goal(robot, scene, seed):
     times = [t for t, _ in res.events]
     assert times == sorted(times)
     assert any(text == "trajectory done; holding" for _, text in res.events)
+    # Straight to the goal first; to the centre first only when that plan was not usable (and only from
+    # a start beyond centre_radius).
     far = np.hypot(*start.position[:2]) > EpisodeOptions().centre_radius
-    assert any(text == "moving the object to the centre" for _, text in res.events) == far
+    before_grasp = [text for _, text in res.events[: [text for _, text in res.events].index("grasped")]]
+    direct = res.plans[0].found and res.plans[0].cost <= EpisodeOptions().direct_tolerance
+    assert ("moving the object to the centre" in before_grasp) == (far and not direct)
     # The reward is minus the summed per-step cost: its mean lies within the costs sampled every 10 ms.
     trace = res.cost_trace
     assert trace.shape == (1200, 2)
@@ -167,9 +171,15 @@ def test_cube_level_4_episode_aligns_in_tilts_and_turns(robot, scene):
     down = lambda q: np.round(Rotation.from_quat(q).inv().apply([0, 0, -1]))  # noqa: E731
     target = resting_orientation(goal.pose.orientation, CUBE)
     assert len(steps) >= 2 and not np.all(down(start.orientation) == down(target))
-    res = plan_and_execute(State(robot.default_q, np.zeros(9), start, CUBE), goal,
-                           options=EpisodeOptions(duration=20.0, stop_at="trajectory done", **_DETERMINISTIC),
-                           sim=scene)
+    state = State(robot.default_q, np.zeros(9), start, CUBE)
+    # Straight to the goal first: here that plan does not end near it, so the align steps come next.
+    probe = plan_and_execute(state, goal, options=EpisodeOptions(duration=20.0, stop_at="aligning"), sim=scene)
+    assert len(probe.plans) == 1 and probe.events[-2][1].startswith("aligning")
+    assert not (probe.plans[0].found and probe.plans[0].cost <= EpisodeOptions().direct_tolerance)
+    assert probe.steps == round(1000 * probe.plans[0].stats.work_time)  # the robot waited for that plan alone
+    assert probe.planning_time == pytest.approx(probe.plans[0].stats.work_time)
+    res = plan_and_execute(state, goal, sim=scene, options=EpisodeOptions(
+        duration=20.0, stop_at="trajectory done", direct_first=False, **_DETERMINISTIC))
     texts = [text for _, text in res.events]
     to_go = [int(t.split("(")[1].split()[0]) for t in texts if t.startswith("aligning")]
     assert to_go[0] == len(steps) and to_go == sorted(to_go, reverse=True) and len(to_go) >= 2
@@ -197,3 +207,33 @@ def test_reward_is_the_cost_summed_over_every_step():
     assert rec.result.reward == pytest.approx(-float(np.sum(costs)), rel=1e-9)
     within = np.flatnonzero(np.array(costs) <= 0.02)
     assert len(within) and rec.result.reach_time == pytest.approx((within[0] + 1) * 0.001)
+
+
+def test_free_moves_are_timed_within_the_limits(robot, scene, cube_planner):
+    """A move of the fingers alone takes the duration its timing law gives (joint speed and the torque
+    limits of FREE_MOTION), not a fixed time; the joints end where it was going; without motion_timing it
+    takes the fixed duration."""
+    from rrc_opt.control.options import FREE_MOTION
+    from rrc_opt.control.runner import EpisodeRunner
+    from rrc_opt.task import Goal
+    from rrc_opt.traj.timing import time_parametrize
+
+    goal = Goal(Pose([0.0, 0.0, 0.05]), 2, CUBE)
+    q0 = robot.default_q
+    q1 = q0 + np.r_[0.3, -0.2, 0.3, 0.0, 0.0, 0.0, -0.2, 0.1, 0.2]
+    timed = time_parametrize(np.stack([q0, q1]), np.zeros((2, 3)), np.tile([0.0, 0, 0, 1], (2, 1)), robot,
+                             FREE_MOTION).trajectory
+    assert timed is not None
+    peak = np.abs(timed.sample(1000.0)["dq"]).max()
+    assert peak <= 10.0 + 1e-6
+    for options, steps in ((EpisodeOptions(), len(timed.sample(1000.0)["t"])),  # a step per 1 kHz sample
+                           (EpisodeOptions(motion_timing=None), 400)):
+        scene.reset(q0)
+        runner = EpisodeRunner(scene, goal, options, cube_planner)
+        scene.set_pd_gains(options.control.kp, options.control.kd)
+        runner.free_move([q0, q1], 0.4)
+        assert runner.steps == steps
+        runner.hold(q1, 0.3)
+        np.testing.assert_allclose(scene.joint_positions(), q1, atol=0.02)
+    scene.set_pd_gains(0.0, 0.0)
+    assert timed.duration < 0.4  # faster than the fixed move here

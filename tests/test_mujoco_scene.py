@@ -4,10 +4,11 @@ import numpy as np
 import pytest
 
 from rrc_opt.errors import InvalidInputError
-from rrc_opt.geometry import Pose
+from rrc_opt.geometry import Pose, rotation_angle
 from rrc_opt.model.mujoco_scene import (
     JOINT_NAMES,
     MujocoScene,
+    SceneOptions,
     build_scene,
     quat_wxyz_to_xyzw,
     quat_xyzw_to_wxyz,
@@ -303,3 +304,58 @@ def test_scene_pd_is_the_python_pd_loop(robot, k):
     assert pd.pd_gains == (0.0, 0.0)
     with pytest.raises(InvalidInputError):
         pd.set_pd_gains(-1.0, 0.0)
+
+
+def _pinch_turn(robot, tip_condim):
+    """Without gravity, fingers 0 and 240 pinch the cube across x with 1 N; then a torque of 1 mN m about x
+    (the contact line) acts on it for 0.4 s. Returns the cube's rotation angle [rad] over that time."""
+    scene = SceneOptions(tip_condim=tip_condim).build("cube")
+    m, d = scene.model, scene.data
+    m.opt.gravity[:] = 0.0
+    centre, axis, reach = np.array([0.0, 0.0, 0.07]), np.array([1.0, 0.0, 0.0]), CUBE.half_size[0] + 0.012
+    targets = robot.fingertip_positions(robot.default_q)
+    targets[0], targets[2] = centre + reach * axis, centre - reach * axis
+    ik = robot.ik(targets, active=[True, False, True])
+    assert ik.found
+    scene.reset(ik.q, object_pose=Pose(centre))
+    scene.set_pd_gains(10.0, 0.05)
+    body = m.body("object").id
+    start = None
+    for step in range(800):
+        J = robot.fingertip_jacobians(scene.joint_positions())
+        scene.set_torques_unchecked(J[0].T @ -axis + J[2].T @ axis + 10.0 * ik.q)  # 1 N inwards each
+        if step == 400:
+            start = scene.object_pose()
+            d.xfrc_applied[body, 3:] = 1e-3 * axis
+        scene.step()
+    end = scene.object_pose()
+    assert np.linalg.norm(end.position - centre) < 0.005  # still pinched
+    return float(rotation_angle(end.orientation, start.orientation))
+
+
+def test_pinch_resists_a_torque_about_its_contact_line_with_torsional_friction(robot):
+    """Point contacts (condim 3) cannot resist a turn about the line through them; the fingertips' torsional
+    friction (condim 4, SceneOptions) holds the cube against a small torque."""
+    assert _pinch_turn(robot, 3) > 0.3
+    assert _pinch_turn(robot, 4) < 0.05
+
+
+def test_scene_options():
+    """The world's options reach the model: the object's friction and mass (inertia scaled), the fingertip
+    geoms' contact dimension, priority and friction; bad values are refused."""
+    scene = SceneOptions(friction=0.3, mass=0.12, tip_condim=6, tip_torsional_friction=0.002).build("cube")
+    m = scene.model
+    body, geom = m.body("object").id, m.geom("object").id
+    assert m.body_mass[body] == pytest.approx(0.12) and m.geom_friction[geom, 0] == pytest.approx(0.3)
+    np.testing.assert_allclose(m.body_inertia[body], np.diag(CUBE.inertia) * 0.12 / CUBE.mass, rtol=1e-12)
+    tips = [g for g in range(m.ngeom) if m.body(m.geom_bodyid[g]).name.startswith("finger_lower_link")]
+    assert len(tips) == 6
+    for g in tips:
+        assert m.geom_condim[g] == 6 and m.geom_priority[g] > m.geom_priority[geom]
+        np.testing.assert_allclose(m.geom_friction[g], [0.3, 0.002, 1e-4])
+    nominal = SceneOptions().build("cube").model
+    assert all(nominal.geom_condim[g] == 3 and nominal.geom_priority[g] == 0 for g in tips)
+    for bad in (dict(tip_condim=5), dict(tip_condim=True), dict(friction=0.0), dict(mass=-1.0),
+                dict(tip_torsional_friction=float("nan"))):
+        with pytest.raises(InvalidInputError):
+            SceneOptions(**bad)

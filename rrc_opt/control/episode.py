@@ -64,7 +64,7 @@ from numpy.typing import NDArray
 
 from ..errors import InvalidInputError
 from ..geometry import Pose
-from ..model.mujoco_scene import MujocoScene, build_scene
+from ..model.mujoco_scene import MujocoScene
 from ..planning import Plan, planner_for
 from ..task import Goal, State
 from .options import EpisodeOptions
@@ -139,7 +139,7 @@ def plan_and_execute(state: State, goal: Goal, *, options: EpisodeOptions | None
         raise InvalidInputError(f"state is for the {state.obj.name}, goal for the {goal.obj.name}")
     t0 = time.perf_counter()
     if sim is None:
-        sim = build_scene(goal.obj)
+        sim = options.scene.build(goal.obj)
     elif not isinstance(sim, MujocoScene) or sim.obj != goal.obj:
         raise InvalidInputError(f"sim must be a MujocoScene of the {goal.obj.name}")
     sim.reset(state.q, state.dq, state.object_pose)

@@ -8,10 +8,16 @@ import numpy as np
 
 from .._checks import number
 from ..errors import InvalidInputError
+from ..model.mujoco_scene import SceneOptions
 from ..planning import PlanOptions
+from ..traj.timing import TimingOptions
 from .controller import ControlOptions
 
-__all__ = ["EpisodeOptions"]
+__all__ = ["EpisodeOptions", "FREE_MOTION"]
+
+FREE_MOTION = TimingOptions(profile="smooth", velocity_limit=10.0, acceleration_limit=200.0, torque_margin=0.05)
+"""Limits of the fingers' moves without the object: the robot's joint speed limit, and the torque limit less
+0.05 N m for the joint PD (the torques, not the acceleration bound, set the pace of most moves)."""
 
 
 @dataclass(frozen=True)
@@ -22,10 +28,16 @@ class EpisodeOptions:
         duration: episode length [s] (RRC: 120 s = 120 000 control steps).
         plan: :class:`~rrc_opt.planning.PlanOptions` of every plan (its seed is offset per re-plan).
         control: :class:`~.controller.ControlOptions`.
-        approach_time: duration of each approach move [s].
+        approach_time: duration of each approach move [s] where ``motion_timing`` is None (and of the way
+            back home after a release, twice this).
+        motion_timing: :class:`~rrc_opt.traj.timing.TimingOptions` of the fingers' moves without the object
+            (approach, back off, home): each move is the shortest minimum-jerk move within their joint speed,
+            acceleration and torque limits (default :data:`FREE_MOTION`); None: moves of fixed duration
+            (``approach_time``).
         approach_clearance: distance [m] of the pre-grasp fingertips from the contacts, along the normals.
         approach_lift: height [m] above the pre-grasp points the fingertips come from.
         grasp_ramp: time [s] over which the fingertip forces ramp up (and down when releasing).
+        contact_settle: time [s] the fingertips rest on their contacts before the forces ramp up.
         drop_distance: object position error [m] beyond which the object counts as dropped.
         settle_time: longest wait [s] for the object to come to rest after a drop.
         max_plans: plans per episode at most (plans from an object outside the workspace, e.g. lying on a
@@ -42,6 +54,11 @@ class EpisodeOptions:
         align_tolerance: at level 4, an object whose RRC cost against the goal's resting orientation at
             the centre exceeds this is first moved there and released (align; None: never).
         max_preliminary: move-to-centre and align plans per episode at most; then the plans go to the goal.
+        direct_first: plan straight to the goal first, and move to the centre or align only when that plan
+            fails or ends farther than ``direct_tolerance`` (RRC cost) from it (such a plan is not carried out
+            and does not count towards ``max_plans``; it is tried again only after a drop, not between the
+            steps of a move-to-centre and align sequence); False: move-to-centre and align whenever their
+            conditions hold.
         carry_height: a goal on the floor (level 1, and move-to-centre) is planned this much [m] higher; the
             object is then lowered onto the floor and released (0: plan along the floor).
         control_period: period [s] of the controller (a multiple of the simulation step, rounded to the
@@ -49,6 +66,9 @@ class EpisodeOptions:
             are computed once per period, while the joint PD law runs in the simulation at every step, its set
             point moving on at the reference's velocity in between. One simulation step reproduces a
             controller that computes everything every step.
+        scene: :class:`~rrc_opt.model.mujoco_scene.SceneOptions`: the simulated world (friction, mass,
+            fingertip contacts) of the scene :func:`plan_and_execute` builds (a scene passed to it is used
+            as it is); the planner and the controller keep the object's nominal values.
         stop_at: end the episode early at the first event whose text starts with this (None: run the
             whole ``duration``); the reward then covers the steps run.
     """
@@ -57,9 +77,11 @@ class EpisodeOptions:
     plan: PlanOptions = field(default_factory=PlanOptions)
     control: ControlOptions = field(default_factory=ControlOptions)
     approach_time: float = 0.4
+    motion_timing: TimingOptions | None = field(default_factory=lambda: FREE_MOTION)
     approach_clearance: float = 0.03
     approach_lift: float = 0.05
     grasp_ramp: float = 0.2
+    contact_settle: float = 0.2
     drop_distance: float = 0.03
     settle_time: float = 1.0
     max_plans: int = 12
@@ -72,17 +94,27 @@ class EpisodeOptions:
     align_tolerance: float | None = 0.05
     carry_height: float = 0.015
     max_preliminary: int = 5
+    direct_first: bool = True
+    direct_tolerance: float = 0.05
     control_period: float = 0.005
+    scene: SceneOptions = field(default_factory=SceneOptions)
     stop_at: str | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.plan, PlanOptions):
             raise InvalidInputError(f"plan must be PlanOptions, got {type(self.plan).__name__}")
+        if not isinstance(self.scene, SceneOptions):
+            raise InvalidInputError(f"scene must be SceneOptions, got {type(self.scene).__name__}")
         if not isinstance(self.control, ControlOptions):
             raise InvalidInputError(f"control must be ControlOptions, got {type(self.control).__name__}")
         for name in ("duration", "approach_time", "grasp_ramp", "drop_distance", "settle_time", "control_period"):
             number(getattr(self, name), f"EpisodeOptions.{name}", strict=True)
-        for name in ("approach_clearance", "approach_lift", "tip_period", "carry_height", "tip_max_rotation"):
+        if self.motion_timing is not None and not isinstance(self.motion_timing, TimingOptions):
+            raise InvalidInputError(
+                f"motion_timing must be TimingOptions or None, got {type(self.motion_timing).__name__}")
+        for name in ("approach_clearance", "approach_lift", "tip_period", "carry_height", "tip_max_rotation",
+                     "contact_settle",
+                     "direct_tolerance"):
             number(getattr(self, name), f"EpisodeOptions.{name}")
         for name in ("centre_radius", "align_tolerance"):
             if getattr(self, name) is not None:
@@ -95,5 +127,7 @@ class EpisodeOptions:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
                 raise InvalidInputError(f"EpisodeOptions.{name} must be an integer >= {low}, got {v!r}")
+        if not isinstance(self.direct_first, bool):
+            raise InvalidInputError(f"EpisodeOptions.direct_first must be a bool, got {self.direct_first!r}")
         if self.stop_at is not None and not isinstance(self.stop_at, str):
             raise InvalidInputError(f"EpisodeOptions.stop_at must be a string or None, got {self.stop_at!r}")

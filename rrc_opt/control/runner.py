@@ -4,6 +4,7 @@ plans and chains them (see :mod:`rrc_opt.control.episode` for what an episode do
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import logging
 import math
 import time
@@ -20,6 +21,7 @@ from ..model.trifinger import TriFinger
 from ..planning import Plan, Planner
 from ..planning.alignment import alignment_steps
 from ..task import Goal, State, goal_cost, goal_costs
+from ..traj.timing import DUPLICATE_TOLERANCE, time_parametrize
 from ..traj.trajectory import Trajectory
 from .controller import GraspController, ObjectReference
 from .options import EpisodeOptions
@@ -112,6 +114,7 @@ class EpisodeRunner:
         self.plans: list[Plan] = []
         self.drops = 0
         self.preliminary = 0  # move-to-centre and align plans made
+        self.direct_failed = False  # a plan straight to the goal failed from where the object lies now
         self.set_down = False  # the object was set down for a regrasp (and not dropped since)
         self.t_plan = 0.0  # planning wall time [s]
         self.planning_time = 0.0  # simulated time [s] charged for planning
@@ -207,6 +210,30 @@ class EpisodeRunner:
             sdd = 60 * u * (1 - u) * (1 - 2 * u) / duration**2
             self.step(q0 + s * d, sd * d, sdd * d, grasp, None, force_scale, n=k)
 
+    def free_move(self, qs: list[Array], duration: float) -> None:
+        """A move of the fingers alone (no fingertip forces) through the joint positions ``qs`` (each (9,)
+        [rad], the first where the fingers are), timed by ``EpisodeOptions.motion_timing``: one move through
+        them all without stopping (a joint spline), the shortest minimum-jerk one within its joint speed,
+        acceleration and torque limits. Where that is None or fails: fixed minimum-jerk moves of
+        ``duration`` [s] from each to the next."""
+        timing = self.o.motion_timing
+        if timing is not None:
+            Q = np.stack(qs)
+            if float(np.max(np.abs(Q - Q[0]))) <= DUPLICATE_TOLERANCE:
+                return
+            pose = self.pose
+            res = time_parametrize(Q, np.tile(pose.position, (len(Q), 1)), np.tile(pose.orientation, (len(Q), 1)),
+                                   self.robot, timing)
+            if res.found and res.trajectory is not None:
+                S = res.trajectory.sample(1.0 / self.dt)
+                Sq, Sdq, Sddq = S["q"], S["dq"], S["ddq"]
+                for i, k in self.periods(len(Sq)):
+                    self.step(Sq[i], Sdq[i], Sddq[i], n=k)
+                return
+            logger.debug("free move: timing failed (%s); fixed %.2f s moves", res.status, duration)
+        for q0, q1 in itertools.pairwise(qs):
+            self.move(q0, q1, duration)
+
     # -------------------------------------------------------------- phases
     def state(self) -> State:
         sim = self.sim
@@ -239,19 +266,18 @@ class EpisodeRunner:
         act = grasp.active
         inward = grasp.points - grasp.normals * (grasp.tip_radius + self.o.approach_clearance)
         pre = inward @ pose.rotation.T + pose.position
-        legs = []
+        via = [q]  # from above the pre-grasp points down to them without stopping, then in to the contacts
         seed = q
         for targets in (pre + [0.0, 0.0, self.o.approach_lift], pre):
             r = self.robot.ik(targets, seed=seed, active=act)
             if r.found:
-                legs.append(r.q)
+                via.append(np.where(np.repeat(act, 3), r.q, q))
                 seed = r.q
-        legs.append(ex.grasp_q)
-        for q1 in legs:
-            q1 = np.where(np.repeat(act, 3), q1, q)
-            self.move(q, q1, self.o.approach_time)
-            q = q1
-        self.hold(q, self.o.grasp_ramp)  # let the tips settle on the contacts
+        self.free_move(via, self.o.approach_time)
+        q1 = np.where(np.repeat(act, 3), ex.grasp_q, q)
+        self.free_move([via[-1], q1], self.o.approach_time)
+        q = q1
+        self.hold(q, self.o.contact_settle)  # let the tips settle on the contacts
         n = max(1, int(round(self.o.grasp_ramp / self.dt)))
         for i, k in self.periods(n):  # each period at the scale of its end
             self.step(q, grasp=grasp, force_scale=(i + k) / n, n=k)
@@ -356,13 +382,21 @@ class EpisodeRunner:
                 self.step(q, grasp=grasp, force_scale=1.0 - (i + k) / n, n=k)
             out = (grasp.normals @ pose.rotation.T) * self.o.approach_clearance  # inward normals: step back
             tips = self.robot.fingertip_positions(q)
+            legs: list[Array] = []  # back off along the normals, then up
             for targets in (tips - out, tips - out + [0.0, 0.0, self.o.approach_lift]):
-                r = self.robot.ik(targets, seed=q, active=grasp.active)
+                r = self.robot.ik(targets, seed=legs[-1] if legs else q, active=grasp.active)
                 if r.found:
-                    q1 = np.where(np.repeat(grasp.active, 3), r.q, q)
-                    self.move(q, q1, self.o.approach_time)
-                    q = q1
-        self.move(q, q_back, 2 * self.o.approach_time)
+                    legs.append(np.where(np.repeat(grasp.active, 3), r.q, q))
+            if legs:
+                self.free_move([q, legs[0]], self.o.approach_time)
+                q = legs[0]
+            if len(legs) > 1 and self.o.motion_timing is None:
+                self.free_move([q, legs[1]], self.o.approach_time)
+                q = legs[1]
+            elif len(legs) > 1:  # up and home in one move
+                self.free_move([q, legs[1], q_back], 2 * self.o.approach_time)
+                q = q_back
+        self.free_move([q, q_back], 2 * self.o.approach_time)
         t_end = self.steps * self.dt + self.o.settle_time
         while self.steps * self.dt < t_end:
             self.step(q_back)
@@ -370,29 +404,35 @@ class EpisodeRunner:
             if math.sqrt(v @ v) < 0.01:  # np.linalg.norm's numbers
                 break
 
-    def preliminary_goal(self, goal: Goal) -> Goal:
-        """The goal of the next plan: ``goal``, or a goal on the floor at the centre that the object is
-        moved to and released at first (move-to-centre; for level 4 also aligned with ``goal``)."""
+    def preliminary_target(self, goal: Goal) -> tuple[Goal, str] | None:
+        """The preliminary goal the object would be moved to and released at first, with the event's text,
+        or None: a goal on the floor at the centre (move-to-centre; at level 4 also aligned with ``goal``)."""
         pose = self.sim.object_pose()
         obj = self.sim.obj
         if self.preliminary >= self.o.max_preliminary or self.set_down:
-            return goal
+            return None
         if goal.level == 4 and self.o.align_tolerance is not None:
             # The cube: face and yaw; the cuboid: yaw. In steps the grasps can make (tilts, turns).
             steps = alignment_steps(pose.orientation, goal.pose.orientation, obj)
             centre = [0.0, 0.0, float(obj.min_height)]
             if steps and goal_cost(Goal(Pose(centre, steps[-1]), 4, obj))(
                     pose.position, pose.orientation) > self.o.align_tolerance:
-                self.preliminary += 1
-                self.log(f"aligning the object with the goal at the centre ({len(steps)} step"
-                         f"{'s' if len(steps) > 1 else ''} to go)")
-                return Goal(Pose(centre, steps[0]), 4, obj)
+                return Goal(Pose(centre, steps[0]), 4, obj), (
+                    f"aligning the object with the goal at the centre ({len(steps)} step"
+                    f"{'s' if len(steps) > 1 else ''} to go)")
         if (self.o.centre_radius is not None and goal.level > 1
                 and math.hypot(pose.position[0], pose.position[1]) > self.o.centre_radius):
-            self.preliminary += 1
-            self.log("moving the object to the centre")
-            return Goal(Pose([0.0, 0.0, float(obj.min_height)]), 1, obj)
-        return goal
+            return Goal(Pose([0.0, 0.0, float(obj.min_height)]), 1, obj), "moving the object to the centre"
+        return None
+
+    def preliminary_goal(self, goal: Goal) -> Goal:
+        """The goal of the next plan: :meth:`preliminary_target` (counted and logged), or ``goal``."""
+        found = self.preliminary_target(goal)
+        if found is None:
+            return goal
+        self.preliminary += 1
+        self.log(found[1])
+        return found[0]
 
     def run(self) -> None:
         """The episode (see the module docstring), with the scene's joint PD on for its duration."""
@@ -410,9 +450,18 @@ class EpisodeRunner:
         final_goal = self.goal
         uncounted = 0  # plans from outside the workspace (they do not count towards max_plans)
         while len(self.plans) - uncounted < self.o.max_plans:
-            target = self.preliminary_goal(final_goal)
+            # Straight to the goal first where a move-to-centre or an align step would come next.
+            direct = (self.o.direct_first and not self.direct_failed
+                      and self.preliminary_target(final_goal) is not None)
+            target = final_goal if direct else self.preliminary_goal(final_goal)
             centring = target is not final_goal
             plan = self.plan(self.carried(target), centring)
+            if direct and plan.status not in ("at_goal", "start_infeasible") and not (
+                    plan.found and plan.cost <= self.o.direct_tolerance):
+                # Not from here: move-to-centre or align next (this plan does not count towards max_plans).
+                self.direct_failed = True
+                uncounted += 1
+                continue
             if plan.status == "at_goal" or (plan.found and plan.stats.timing_status == "no_motion"):
                 if centring:  # close enough to the preliminary goal: on to the goal itself
                     self.preliminary = self.o.max_preliminary
@@ -461,6 +510,7 @@ class EpisodeRunner:
                         return
             self.drops += 1
             self.set_down = False
+            self.direct_failed = False  # from where the object falls, a plan straight to the goal may work
             self.log("object dropped; releasing")
             self.release(ex.grasp, q_home)
         self.log(f"{self.o.max_plans} plans used; holding still")

@@ -28,7 +28,6 @@ import numpy as np
 from ..control.episode import EpisodeResult, plan_and_execute
 from ..control.runner import REACH_COST
 from ..errors import InvalidInputError, MissingDependencyError
-from ..model.mujoco_scene import build_scene
 from ..task import orientation_error
 from .problems import episode_problem
 from .recording import Recording, record_episode
@@ -139,7 +138,8 @@ def trace_episode(spec: EpisodeSpec) -> EpisodeResult:
     """Run the episode ``spec`` as the sweep runs it and return its whole result (the cost trace, every
     10 ms, and the events included)."""
     state, goal = episode_problem(spec.obj, spec.level, spec.index, spec.base_seed)
-    return plan_and_execute(state, goal, options=spec.options(), sim=build_scene(spec.obj))
+    options = spec.options()
+    return plan_and_execute(state, goal, options=options, sim=options.scene.build(spec.obj))
 
 
 def cell_specs(rows: Sequence[Row], obj: str | None = None, level: int | None = None, variant: str | None = None,

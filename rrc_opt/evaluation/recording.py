@@ -14,7 +14,7 @@ from .._checks import positive
 from ..control.episode import EpisodeResult, plan_and_execute
 from ..errors import InvalidInputError
 from ..geometry import Pose
-from ..model.mujoco_scene import MujocoScene, build_scene, quat_wxyz_to_xyzw
+from ..model.mujoco_scene import MujocoScene, SceneOptions, quat_wxyz_to_xyzw
 from ..model.objects import ObjectSpec
 from ..task import Goal
 from .problems import episode_problem
@@ -123,10 +123,10 @@ class Recording:
         return np.array([quat_wxyz_to_xyzw(q) for q in self.qpos[:, a + 3 : a + 7]]).reshape(-1, 4)
 
 
-def recording_scene(obj: str, interval: float) -> RecordingScene:
-    """A freshly built scene of ``obj`` (:func:`~rrc_opt.model.mujoco_scene.build_scene`) that records every
-    ``interval`` seconds."""
-    base = build_scene(obj)
+def recording_scene(obj: str, interval: float, options: SceneOptions | None = None) -> RecordingScene:
+    """A freshly built scene of ``obj`` (:meth:`SceneOptions.build <rrc_opt.model.mujoco_scene.SceneOptions.build>`
+    of ``options``, default the nominal world) that records every ``interval`` seconds."""
+    base = (options or SceneOptions()).build(obj)
     return RecordingScene(base.model, base.obj, interval)
 
 
@@ -134,9 +134,10 @@ def record_episode(spec: EpisodeSpec, interval: float = 0.01, scene: RecordingSc
     """Run the episode ``spec`` as the sweep runs it (:func:`~rrc_opt.evaluation.run_episode`), keeping the
     state every ``interval`` [s] of simulated time (and the start and the end). ``scene``: a
     :class:`RecordingScene` of the spec's object to run on, with its own interval (default: a new one)."""
-    sim = recording_scene(spec.obj, interval) if scene is None else scene
+    options = spec.options()
+    sim = recording_scene(spec.obj, interval, options.scene) if scene is None else scene
     state, goal = episode_problem(spec.obj, spec.level, spec.index, spec.base_seed)
-    result = plan_and_execute(state, goal, options=spec.options(), sim=sim)
+    result = plan_and_execute(state, goal, options=options, sim=sim)
     times, qpos = sim.times, sim.qpos
     if times[-1] < result.steps * float(sim.model.opt.timestep) - 1e-12:  # the end state as well
         times = np.append(times, result.steps * float(sim.model.opt.timestep))

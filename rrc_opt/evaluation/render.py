@@ -319,7 +319,7 @@ def render_episode(spec: EpisodeSpec, path: str | pathlib.Path, *, fps: float = 
     if not np.isfinite(fps) or not 0 < fps <= 1000:
         raise InvalidInputError(f"fps must lie in (0, 1000] frames per second, got {fps!r}")
     views = _views(camera)
-    scene = recording_scene(spec.obj, 1.0 / fps)
+    scene = recording_scene(spec.obj, 1.0 / fps, spec.options().scene)
     with OffscreenRenderer(scene.model, width, height) as renderer:
         rec = record_episode(spec, scene.interval, scene)
         n = write_video(render_frames(rec, renderer, camera), path, fps, fmt)
@@ -330,7 +330,7 @@ def render_episode(spec: EpisodeSpec, path: str | pathlib.Path, *, fps: float = 
 def render_frame(spec: EpisodeSpec, path: str | pathlib.Path, *, width: int = 320, height: int = 240,
                  camera: Camera = "cameras") -> Recording:
     """Run ``spec`` and write its last state as a PNG to ``path`` (views as :func:`render_episode`)."""
-    scene = recording_scene(spec.obj, spec.duration)
+    scene = recording_scene(spec.obj, spec.duration, spec.options().scene)
     with OffscreenRenderer(scene.model, width, height) as renderer:
         rec = record_episode(spec, scene.interval, scene)
         image = next(render_frames(rec, renderer, camera, [len(rec.times) - 1]))

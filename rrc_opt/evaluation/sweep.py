@@ -23,7 +23,7 @@ from typing import Any, Literal
 from ..control.episode import plan_and_execute
 from ..control.options import EpisodeOptions
 from ..errors import InvalidInputError
-from ..model.mujoco_scene import MujocoScene, build_scene
+from ..model.mujoco_scene import MujocoScene, SceneOptions
 from ..planning import PlanOptions, planner_for
 from ..task import evaluate_state
 from .bounds import lower_bound
@@ -109,7 +109,8 @@ def _spec_key(spec: EpisodeSpec) -> tuple[Any, ...]:
                     "options": dict(spec.overrides), "duration": spec.duration})
 
 
-_SCENES: dict[str, MujocoScene] = {}
+_SCENES: dict[tuple[str, SceneOptions], MujocoScene] = {}
+"""The scenes of this process, per object and scene options (built once, reset per episode)."""
 
 
 def run_episode(spec: EpisodeSpec) -> Row:
@@ -121,9 +122,10 @@ def run_episode(spec: EpisodeSpec) -> Row:
     try:
         state, goal = episode_problem(spec.obj, spec.level, spec.index, spec.base_seed)
         options = spec.options()
-        scene = _SCENES.get(spec.obj)
+        key = (spec.obj, options.scene)
+        scene = _SCENES.get(key)
         if scene is None:
-            scene = _SCENES[spec.obj] = build_scene(spec.obj)
+            scene = _SCENES[key] = options.scene.build(spec.obj)
         res = plan_and_execute(state, goal, options=options, sim=scene)
         tips = planner_for(spec.obj).robot.fingertip_positions(state.q)
         bound = lower_bound(state, goal, tips, options.duration, timing=options.plan.timing)

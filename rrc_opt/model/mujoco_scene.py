@@ -40,6 +40,7 @@ import logging
 import math
 import pathlib
 import re
+from dataclasses import dataclass
 
 import mujoco  # type: ignore[import-untyped]  # the MuJoCo bindings ship no type information
 import numpy as np
@@ -54,6 +55,7 @@ from .trifinger import FINGER_NAMES, TORQUE_LIMIT, TriFinger, package_dir, urdf_
 
 __all__ = [
     "MujocoScene",
+    "SceneOptions",
     "build_scene",
     "quat_xyzw_to_wxyz",
     "quat_wxyz_to_xyzw",
@@ -111,6 +113,53 @@ def _as_slice(index: Array) -> slice | Array:
 
 
 # ------------------------------------------------------------------ building
+TIP_TORSIONAL_FRICTION = 0.001
+"""Torsional friction of the fingertip contacts with condim 4 or 6 [m]: the largest friction torque about the
+contact normal per newton of normal force. A rubber tip pressed with about 1 N touches over a patch of a few
+millimetres; a Hertzian patch of radius ``a`` resists up to ``3 pi / 16 mu a N`` (about 0.59 mu a N), which
+for mu = 0.5 and a = 3.4 mm is 0.001 m. MuJoCo's default (0.005 m) would mean a patch of about 17 mm."""
+
+TIP_ROLLING_FRICTION = 0.0001
+"""Rolling friction of the fingertip contacts with condim 6 [m] (MuJoCo's default; a tip hardly rolls)."""
+
+
+@dataclass(frozen=True)
+class SceneOptions:
+    """The simulated world of an episode: what the planner and the controller assume but do not measure
+    (they keep the object's nominal mass and friction; see :class:`~rrc_opt.ObjectSpec`).
+
+    Attributes:
+        friction: sliding friction coefficient of the object's contacts (None: the object's nominal).
+        mass: the object's mass [kg], its inertia scaled with it (None: the nominal).
+        tip_condim: MuJoCo contact dimension of the fingertip contacts: 3 (sliding friction only, the
+            default), 4 (with torsional friction, as soft rubber tips have) or 6 (also rolling friction).
+            With 4 or 6 the fingertips' geoms take contact priority, so their contacts with the object, the
+            floor and the wall use the object's friction and these values.
+        tip_torsional_friction: [m], see :data:`TIP_TORSIONAL_FRICTION` (condim 4 and 6).
+        tip_rolling_friction: [m], see :data:`TIP_ROLLING_FRICTION` (condim 6).
+    """
+
+    friction: float | None = None
+    mass: float | None = None
+    tip_condim: int = 3
+    tip_torsional_friction: float = TIP_TORSIONAL_FRICTION
+    tip_rolling_friction: float = TIP_ROLLING_FRICTION
+
+    def __post_init__(self) -> None:
+        for name in ("friction", "mass"):
+            if getattr(self, name) is not None:
+                number(getattr(self, name), f"SceneOptions.{name}", strict=True)
+        if self.tip_condim not in (3, 4, 6) or isinstance(self.tip_condim, bool):
+            raise InvalidInputError(f"SceneOptions.tip_condim must be 3, 4 or 6, got {self.tip_condim!r}")
+        for name in ("tip_torsional_friction", "tip_rolling_friction"):
+            number(getattr(self, name), f"SceneOptions.{name}")
+
+    def build(self, obj: ObjectSpec | str) -> MujocoScene:
+        """:func:`build_scene` of ``obj`` with these options."""
+        return build_scene(obj, friction=self.friction, mass=self.mass, tip_condim=self.tip_condim,
+                           tip_friction=(self.tip_torsional_friction, self.tip_rolling_friction))
+
+
 def _mesh_files(urdf_text: str, root: pathlib.Path) -> dict[str, pathlib.Path]:
     """Map mesh file name -> absolute path, from the URDF's ``package://`` URIs."""
     files: dict[str, pathlib.Path] = {}
@@ -131,6 +180,9 @@ def build_scene(
     timestep: float = 0.001,
     joint_damping: float = DEFAULT_JOINT_DAMPING,
     friction: float | None = None,
+    mass: float | None = None,
+    tip_condim: int = 3,
+    tip_friction: tuple[float, float] = (TIP_TORSIONAL_FRICTION, TIP_ROLLING_FRICTION),
 ) -> MujocoScene:
     """Build the MuJoCo scene (robot from the URDF, object, floor, wall).
 
@@ -140,6 +192,9 @@ def build_scene(
         joint_damping: viscous damping of each finger joint [N m s / rad], >= 0.
         friction: sliding friction coefficient of the object's contacts
             (default: ``obj.friction``).
+        mass: the object's mass [kg], its inertia scaled with it (default: ``obj.mass``).
+        tip_condim, tip_friction: the fingertip contacts' dimension (3, 4 or 6) and their torsional and
+            rolling friction [m] (see :class:`SceneOptions`).
 
     Returns:
         a :class:`MujocoScene`, reset to the default joint configuration with
@@ -151,6 +206,8 @@ def build_scene(
     if joint_damping < 0:
         raise InvalidInputError(f"joint_damping must be >= 0 [N m s/rad], got {joint_damping}")
     mu = spec_obj.friction if friction is None else positive(friction, "friction")
+    scale = 1.0 if mass is None else positive(mass, "mass [kg]") / spec_obj.mass
+    SceneOptions(tip_condim=tip_condim)  # checks the contact dimension
 
     root = package_dir()
     text = urdf_path().read_text(encoding="utf-8")
@@ -213,12 +270,19 @@ def build_scene(
     body.explicitinertial = True
     body.ipos = [0.0, 0.0, 0.0]  # centre of mass at the box centre (it is not zero unless set)
     body.iquat = [1.0, 0.0, 0.0, 0.0]
-    body.mass = spec_obj.mass
-    body.inertia = np.diag(spec_obj.inertia).tolist()
+    body.mass = spec_obj.mass * scale
+    body.inertia = (np.diag(spec_obj.inertia) * scale).tolist()
     body.add_geom(
         name="object", type=mujoco.mjtGeom.mjGEOM_BOX, size=spec_obj.half_size.tolist(),
         friction=[mu, 0.005, 0.0001], priority=1, rgba=[0.8, 0.2, 0.2, 1],
     )
+
+    if tip_condim != 3:
+        for body_name in (f"finger_{part}_link_{n}" for n in FINGER_NAMES for part in ("lower", "tip")):
+            for geom in spec.body(body_name).geoms:  # the lower link and the tip (fused into it when compiled)
+                geom.priority = 2
+                geom.condim = tip_condim
+                geom.friction = [mu, float(tip_friction[0]), float(tip_friction[1])]
 
     try:
         model = spec.compile()
