@@ -57,8 +57,8 @@ class EpisodeOptions:
         direct_first: plan straight to the goal first, and move to the centre or align only when that plan
             fails or ends farther than ``direct_tolerance`` (RRC cost) from it (such a plan is not carried out
             and does not count towards ``max_plans``; it is tried again only after a drop, not between the
-            steps of a move-to-centre and align sequence); False: move-to-centre and align whenever their
-            conditions hold.
+            steps of a move-to-centre and align sequence, and never again once such a plan dropped the
+            object); False: move-to-centre and align whenever their conditions hold.
         carry_height: a goal on the floor (level 1, and move-to-centre) is planned this much [m] higher; the
             object is then lowered onto the floor and released (0: plan along the floor).
         control_period: period [s] of the controller (a multiple of the simulation step, rounded to the

@@ -1,5 +1,8 @@
 """The episode's state machine: the primitives (approach, track, hold, place, release) and the loop that
-plans and chains them (see :mod:`rrc_opt.control.episode` for what an episode does)."""
+plans and chains them (see :mod:`rrc_opt.control.episode` for what an episode does).
+
+The primitives share the runner's state (the step counter, the summed cost, the object's pose, the plans
+and drops so far), so they stay methods of one class, and the module runs past 400 lines."""
 
 from __future__ import annotations
 
@@ -115,6 +118,7 @@ class EpisodeRunner:
         self.drops = 0
         self.preliminary = 0  # move-to-centre and align plans made
         self.direct_failed = False  # a plan straight to the goal failed from where the object lies now
+        self.direct_dropped = False  # a plan straight to the goal was carried out and dropped the object
         self.set_down = False  # the object was set down for a regrasp (and not dropped since)
         self.t_plan = 0.0  # planning wall time [s]
         self.planning_time = 0.0  # simulated time [s] charged for planning
@@ -451,7 +455,7 @@ class EpisodeRunner:
         uncounted = 0  # plans from outside the workspace (they do not count towards max_plans)
         while len(self.plans) - uncounted < self.o.max_plans:
             # Straight to the goal first where a move-to-centre or an align step would come next.
-            direct = (self.o.direct_first and not self.direct_failed
+            direct = (self.o.direct_first and not self.direct_failed and not self.direct_dropped
                       and self.preliminary_target(final_goal) is not None)
             target = final_goal if direct else self.preliminary_goal(final_goal)
             centring = target is not final_goal
@@ -510,6 +514,8 @@ class EpisodeRunner:
                         return
             self.drops += 1
             self.set_down = False
+            if direct:  # no more shortcuts: move-to-centre and align from now on
+                self.direct_dropped = True
             self.direct_failed = False  # from where the object falls, a plan straight to the goal may work
             self.log("object dropped; releasing")
             self.release(ex.grasp, q_home)

@@ -26,12 +26,19 @@ builder adds to the URDF import:
   0.04 m (see :class:`~rrc_opt.model.wall.WallProfile`); above the ring
   nothing stops a fingertip;
 - contact solver options: elliptic friction cones, ``impratio`` = :data:`IMPRATIO`;
+- the fingertip contacts: point contacts with sliding friction (condim 3) by default; with
+  :class:`SceneOptions` ``tip_condim`` 4 or 6 the fingertips' geoms take contact priority and add
+  torsional (and rolling) friction, as soft rubber tips have (:data:`TIP_TORSIONAL_FRICTION`);
 - a site at each fingertip (``tip_0/_120/_240``). MuJoCo fuses the fixed tip
   link into the lower link, so the site sits on ``finger_lower_link_<n>`` at
   the tip frame's placement read from the Pinocchio model.
 
 Quaternions: the project uses (x, y, z, w), MuJoCo (w, x, y, z); the only
 conversions are :func:`quat_xyzw_to_wxyz` and :func:`quat_wxyz_to_xyzw`.
+
+The builder, its options and the scene's accessors stay in one module (the accessors rely on what the
+builder adds: the motors' order and bias terms, the object's joint, the tip sites), which is why it runs
+past 400 lines.
 """
 
 from __future__ import annotations
