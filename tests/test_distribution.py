@@ -414,3 +414,42 @@ def test_unchecked_solve_gives_the_forces_of_solve(active):
             # alignment of its work arrays, which differs between two instances: equal to its tolerance.
             np.testing.assert_allclose(got, ref.forces, rtol=0, atol=1e-7)
     assert found > 150
+
+
+def _at_offset(a, offset):
+    """A copy of ``a`` whose data start ``offset`` bytes past a 64-byte boundary."""
+    buf = np.empty(a.size * 8 + 128, dtype=np.uint8)
+    start = (-buf.ctypes.data) % 64 + offset
+    out = buf[start : start + a.size * 8].view(np.float64).reshape(a.shape)
+    out[...] = a
+    return out
+
+
+def test_proxsuite_answers_do_not_depend_on_where_the_arrays_lie():
+    """The force QP's ProxSuite solve (cold, before any polishing) gives the same bits for the same problem
+    in arrays at any alignment (the QP gets aligned copies), and aligned() copies exactly."""
+    from rrc_opt._checks import aligned
+    from rrc_opt.grasp.force_qp import ForceQP
+    from rrc_opt.grasp.sampler import heuristic_contacts
+
+    pts, inward = (np.array(a, dtype=float) for a in heuristic_contacts(CUBE)[0])
+    dist = WrenchDistributor(3, mu=0.5, min_normal_force=0.5)
+    assert dist.solve(pts, inward, np.r_[0.0, 0.0, CUBE.mass * 9.81, 0.0, 0.0, 0.0]).found
+    fqp = dist._qps[3]
+    A, C = fqp.A.copy(), fqp.C.copy()
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        b = np.r_[rng.normal(0, 0.3, 3) + [0, 0, 1.0], rng.normal(0, 0.1, 3)]
+        answers = []
+        for offset in (0, 8, 16, 24, 32, 40, 48, 56):
+            qp = ForceQP(3, dist.n_edges, 0.5, 0.5, dist._settings)
+            x, _, status, _ = qp.solve(_at_offset(A, offset), _at_offset(b, offset), _at_offset(C, offset), "cold")
+            assert status == "solved"
+            answers.append(x.copy())
+        for x in answers[1:]:
+            np.testing.assert_array_equal(x, answers[0])
+    for offset in (0, 8, 24):
+        a = _at_offset(rng.normal(size=(4, 5)), offset)
+        out = aligned(a)
+        assert out.ctypes.data % 64 == 0 and out.flags.c_contiguous
+        np.testing.assert_array_equal(out, a)
