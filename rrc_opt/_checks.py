@@ -13,28 +13,10 @@ from numpy.typing import ArrayLike, NDArray
 
 from .errors import InvalidInputError
 
-__all__ = ["as_array", "unit_quaternion", "positive", "number", "as_rng", "aligned"]
-
-ALIGNMENT = 64
-"""Byte alignment of the arrays :func:`aligned` returns."""
+__all__ = ["as_array", "unit_quaternion", "positive", "number", "as_rng"]
 
 _F64 = np.dtype(np.float64)
 _add_reduce = np.add.reduce
-
-
-def aligned(value: ArrayLike) -> NDArray[np.float64]:
-    """A C-contiguous float64 copy of ``value`` whose data start on an :data:`ALIGNMENT`-byte boundary.
-
-    For arrays handed to ProxSuite: its dense kernels take vectorised or scalar paths by the alignment of
-    the arrays they are given, and round differently on each, so the same problem in differently placed
-    NumPy arrays gives results that differ in the last bits (and a run would depend on where the heap put
-    them)."""
-    a = np.asarray(value, dtype=np.float64)
-    buf = np.empty(a.size * 8 + ALIGNMENT, dtype=np.uint8)
-    start = (-buf.ctypes.data) % ALIGNMENT
-    out: NDArray[np.float64] = buf[start : start + a.size * 8].view(np.float64).reshape(a.shape)
-    out[...] = a
-    return out
 
 
 def as_array(value: ArrayLike, shape: tuple[int, ...], name: str) -> NDArray[np.float64]:

@@ -34,7 +34,6 @@ from proxsuite import proxqp
 from scipy.linalg.lapack import dgetrf, dgetrs
 from scipy.optimize import nnls
 
-from .._checks import aligned
 from .cones import _EYE3, Rows, _edge_coefficients, _facet_coefficients, _skew
 
 __all__ = ["ForceQP", "ForceStatus", "Mode", "Settings"]
@@ -94,11 +93,10 @@ class ForceQP:
         self.f_min = f_min
         nv = 3 * ka
         self.n_in = ka * (m + 1)
-        # Everything handed to ProxSuite is 64-byte aligned (see rrc_opt._checks.aligned).
-        self.H = aligned(np.eye(nv))
-        self.g = aligned(np.zeros(nv))
-        self.l: Array = aligned(np.tile(np.r_[np.full(m, -np.inf), f_min], ka))
-        self.u: Array = aligned(np.tile(np.r_[np.zeros(m), np.inf], ka))
+        self.H = np.eye(nv)
+        self.g = np.zeros(nv)
+        self.l: Array = np.tile(np.r_[np.full(m, -np.inf), f_min], ka)
+        self.u: Array = np.tile(np.r_[np.zeros(m), np.inf], ka)
         self.facet_rows = [r for r in range(self.n_in) if r % (m + 1) < m]
         self.normal_rows = list(range(m, self.n_in, m + 1))
         self.coef = _facet_coefficients(m, mu)
@@ -181,7 +179,6 @@ class ForceQP:
         last one), "reset" (same, with the penalty parameters reset to ProxSuite's
         defaults: for a different problem), "cold" (fresh QP object).
         Returns (x or None, ProxSuite's primal residual, status name, iterations)."""
-        A, b, C = aligned(A), aligned(b), aligned(C)
         if mode != "cold" and self.qp is not None:
             cap = min(_WARM_MAX_ITER, self.settings["max_iter"]) if mode == "warm" else self.settings["max_iter"]
             if cap != self.cap:
@@ -217,7 +214,7 @@ class ForceQP:
         cap = min(_WARM_MAX_ITER, self.settings["max_iter"])
         if cap != self.cap:
             qp.settings.max_iter = self.cap = cap
-        qp.update(b=aligned(b))
+        qp.update(b=b)
         qp.solve()
         info = qp.results.info
         if info.status == _SOLVED and float(info.pri_res) <= tol:
