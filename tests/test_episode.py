@@ -39,9 +39,19 @@ def test_orientation_correction_turns_the_object_onto_the_goal():
 def test_episode_options_are_checked():
     for bad in (dict(duration=0.0), dict(drop_distance=-1.0), dict(tip_gain=1.5), dict(max_plans=0),
                 dict(centre_radius=-0.1), dict(plan="fast"), dict(max_preliminary=1.5),
-                dict(tip_rotation_gain=-0.1), dict(tip_rotation_gain=True), dict(tip_max_rotation=-1.0)):
+                dict(tip_rotation_gain=-0.1), dict(tip_rotation_gain=True), dict(tip_max_rotation=-1.0),
+                dict(direct_first="cube"), dict(direct_first=("sphere",)), dict(direct_first=1),
+                dict(control_period=0.0), dict(contact_settle=-0.1), dict(motion_timing="fast"),
+                dict(scene="cube"), dict(direct_tolerance=-0.01)):
         with pytest.raises(InvalidInputError):
             EpisodeOptions(**bad)
+    assert EpisodeOptions().goes_direct("cube") and not EpisodeOptions().goes_direct("cuboid")
+    assert EpisodeOptions(direct_first=True).goes_direct("cuboid")
+    assert not EpisodeOptions(direct_first=()).goes_direct("cube")
+    assert EpisodeOptions().free_motion("cube") is not None and EpisodeOptions().free_motion("cuboid") is None
+    assert EpisodeOptions(timed_moves=True, motion_timing=None).free_motion("cube") is None
+    with pytest.raises(InvalidInputError):
+        EpisodeOptions(timed_moves=("cube", 3))
 
 
 def test_plan_and_execute_rejects_bad_input(robot):

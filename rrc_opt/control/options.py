@@ -9,11 +9,17 @@ import numpy as np
 from .._checks import number
 from ..errors import InvalidInputError
 from ..model.mujoco_scene import SceneOptions
+from ..model.objects import get_object
 from ..planning import PlanOptions
 from ..traj.timing import TimingOptions
 from .controller import ControlOptions
 
 __all__ = ["EpisodeOptions", "FREE_MOTION"]
+
+
+def _for_object(value: bool | tuple[str, ...], obj: str) -> bool:
+    """A per-object switch: True or False for every object, or the names it is on for."""
+    return value if isinstance(value, bool) else obj in value
 
 FREE_MOTION = TimingOptions(profile="smooth", velocity_limit=10.0, acceleration_limit=200.0, torque_margin=0.05)
 """Limits of the fingers' moves without the object: the robot's joint speed limit, and the torque limit less
@@ -31,9 +37,14 @@ class EpisodeOptions:
         approach_time: duration of each approach move [s] where ``motion_timing`` is None (and of the way
             back home after a release, twice this).
         motion_timing: :class:`~rrc_opt.traj.timing.TimingOptions` of the fingers' moves without the object
-            (approach, back off, home): each move is the shortest minimum-jerk move within their joint speed,
-            acceleration and torque limits (default :data:`FREE_MOTION`); None: moves of fixed duration
+            (approach, back off, home) for the objects of ``timed_moves``: each move is the shortest
+            minimum-jerk move within their joint speed, acceleration and torque limits (default
+            :data:`FREE_MOTION`); None (or an object not in ``timed_moves``): moves of fixed duration
             (``approach_time``).
+        timed_moves: the objects (names) whose episodes time the fingers' free moves by ``motion_timing``;
+            True or False: every object or none. The default, the cube only, is measured: timed moves
+            brought the cube to its goal sooner at every level; the cuboid lost more at level 3 than it
+            gained at level 2 (see README's figures).
         approach_clearance: distance [m] of the pre-grasp fingertips from the contacts, along the normals.
         approach_lift: height [m] above the pre-grasp points the fingertips come from.
         grasp_ramp: time [s] over which the fingertip forces ramp up (and down when releasing).
@@ -54,11 +65,14 @@ class EpisodeOptions:
         align_tolerance: at level 4, an object whose RRC cost against the goal's resting orientation at
             the centre exceeds this is first moved there and released (align; None: never).
         max_preliminary: move-to-centre and align plans per episode at most; then the plans go to the goal.
-        direct_first: plan straight to the goal first, and move to the centre or align only when that plan
-            fails or ends farther than ``direct_tolerance`` (RRC cost) from it (such a plan is not carried out
-            and does not count towards ``max_plans``; it is tried again only after a drop, not between the
-            steps of a move-to-centre and align sequence, and never again once such a plan dropped the
-            object); False: move-to-centre and align whenever their conditions hold.
+        direct_first: the objects (names) for which a plan goes straight to the goal first, with
+            move-to-centre and align only when that plan fails or ends farther than ``direct_tolerance``
+            (RRC cost) from it (such a plan is not carried out and does not count towards ``max_plans``; it
+            is tried again after a drop, not between the steps of a move-to-centre and align sequence, and
+            never again once such a plan dropped the object); True or False: for every object or none. The
+            default, the cube only, is measured: straight plans brought the cube to its goal sooner at every
+            level, while the cuboid, grasped far from the centre, dropped more at levels 3 and 4 (see
+            README's figures).
         carry_height: a goal on the floor (level 1, and move-to-centre) is planned this much [m] higher; the
             object is then lowered onto the floor and released (0: plan along the floor).
         control_period: period [s] of the controller (a multiple of the simulation step, rounded to the
@@ -78,6 +92,7 @@ class EpisodeOptions:
     control: ControlOptions = field(default_factory=ControlOptions)
     approach_time: float = 0.4
     motion_timing: TimingOptions | None = field(default_factory=lambda: FREE_MOTION)
+    timed_moves: bool | tuple[str, ...] = ("cube",)
     approach_clearance: float = 0.03
     approach_lift: float = 0.05
     grasp_ramp: float = 0.2
@@ -94,11 +109,19 @@ class EpisodeOptions:
     align_tolerance: float | None = 0.05
     carry_height: float = 0.015
     max_preliminary: int = 5
-    direct_first: bool = True
+    direct_first: bool | tuple[str, ...] = ("cube",)
     direct_tolerance: float = 0.05
     control_period: float = 0.005
     scene: SceneOptions = field(default_factory=SceneOptions)
     stop_at: str | None = None
+
+    def goes_direct(self, obj: str) -> bool:
+        """Whether plans for the object named ``obj`` go straight to the goal first (``direct_first``)."""
+        return _for_object(self.direct_first, obj)
+
+    def free_motion(self, obj: str) -> TimingOptions | None:
+        """The timing of the fingers' free moves in episodes of the object named ``obj`` (None: fixed)."""
+        return self.motion_timing if _for_object(self.timed_moves, obj) else None
 
     def __post_init__(self) -> None:
         if not isinstance(self.plan, PlanOptions):
@@ -127,7 +150,11 @@ class EpisodeOptions:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
                 raise InvalidInputError(f"EpisodeOptions.{name} must be an integer >= {low}, got {v!r}")
-        if not isinstance(self.direct_first, bool):
-            raise InvalidInputError(f"EpisodeOptions.direct_first must be a bool, got {self.direct_first!r}")
+        for name in ("direct_first", "timed_moves"):
+            d = getattr(self, name)
+            if not isinstance(d, bool) and not (isinstance(d, tuple) and all(isinstance(n, str) for n in d)):
+                raise InvalidInputError(f"EpisodeOptions.{name} must be a bool or a tuple of object names, got {d!r}")
+            for obj in d if isinstance(d, tuple) else ():
+                get_object(obj)  # an unknown name raises, naming the known ones
         if self.stop_at is not None and not isinstance(self.stop_at, str):
             raise InvalidInputError(f"EpisodeOptions.stop_at must be a string or None, got {self.stop_at!r}")

@@ -220,7 +220,7 @@ class EpisodeRunner:
         them all without stopping (a joint spline), the shortest minimum-jerk one within its joint speed,
         acceleration and torque limits. Where that is None or fails: fixed minimum-jerk moves of
         ``duration`` [s] from each to the next."""
-        timing = self.o.motion_timing
+        timing = self.o.free_motion(self.sim.obj.name)
         if timing is not None:
             Q = np.stack(qs)
             if float(np.max(np.abs(Q - Q[0]))) <= DUPLICATE_TOLERANCE:
@@ -394,7 +394,7 @@ class EpisodeRunner:
             if legs:
                 self.free_move([q, legs[0]], self.o.approach_time)
                 q = legs[0]
-            if len(legs) > 1 and self.o.motion_timing is None:
+            if len(legs) > 1 and self.o.free_motion(self.sim.obj.name) is None:
                 self.free_move([q, legs[1]], self.o.approach_time)
                 q = legs[1]
             elif len(legs) > 1:  # up and home in one move
@@ -455,7 +455,7 @@ class EpisodeRunner:
         uncounted = 0  # plans from outside the workspace (they do not count towards max_plans)
         while len(self.plans) - uncounted < self.o.max_plans:
             # Straight to the goal first where a move-to-centre or an align step would come next.
-            direct = (self.o.direct_first and not self.direct_failed and not self.direct_dropped
+            direct = (self.o.goes_direct(self.sim.obj.name) and not self.direct_failed and not self.direct_dropped
                       and self.preliminary_target(final_goal) is not None)
             target = final_goal if direct else self.preliminary_goal(final_goal)
             centring = target is not final_goal
