@@ -154,8 +154,6 @@ class GraspController:
         self._zero6.setflags(write=False)
         self._w_ff_still = np.concatenate([self.mass * (np.zeros(3) - GRAVITY), np.zeros(3)])  # m (0 - g)
         self._w_ff_still.setflags(write=False)
-        self._w_still = self._w_ff_still + 0.0  # the wrench asked for without acceleration and feedback
-        self._w_still.setflags(write=False)
         self._gravity = tuple(GRAVITY.tolist())
         self._J = np.empty((3, 3, 9))
         self._tau_low = -TORQUE_LIMIT
@@ -234,7 +232,7 @@ class GraspController:
         RT = R.T
         w_ff, w_fb = self._wrench(object_pose, a, v, reference)
         if w_fb is None:
-            self.last_wrench = self._w_still if w_ff is self._w_ff_still else w_ff + 0.0
+            self.last_wrench = w_ff if w_ff is self._w_ff_still else w_ff + 0.0  # the read-only one shared
         else:
             self.last_wrench = w_ff + w_fb
         cap = self.options.max_tip_force
