@@ -240,7 +240,6 @@ class WrenchDistributor:
         if (
             self.warm_start
             and fqp is not None
-            and fqp.qp is not None
             and fqp.same is not None
             and (fqp.same[0] == pa).all()
             and (fqp.same[1] == na).all()
@@ -275,7 +274,14 @@ class WrenchDistributor:
         feasible = None if mode == "warm" else fqp.feasible(pa, frames, b, scale, self.tol)
         x: Array | None = None
         pri_res, status, iters = 0.0, "infeasible", 0
-        if feasible is not False:
+        exact = False
+        if feasible is not False and mode != "warm":
+            # New contacts: the exact active-set answer first (the same to the bit in every process).
+            x = fqp.exact_solve(b, self.tol)
+            exact = x is not None
+            if exact:
+                status = "solved"
+        if feasible is not False and x is None:
             x, pri_res, status, iters = fqp.solve(A, b, C, mode)
             if x is None and mode == "warm":
                 feasible = fqp.feasible(pa, frames, b, scale, self.tol)
@@ -292,10 +298,11 @@ class WrenchDistributor:
         # Polish: the exact optimum on ProxSuite's active set (one LU solve), where it satisfies the KKT
         # conditions. More accurate than the iterative answer, and the same to the bit in every process
         # (ProxSuite's vectorised kernels round differently with the heap's alignment).
-        fqp.remember_active_set()
-        polished = fqp.active_set_solve(b, self.tol)
-        if polished is not None:
-            x = polished
+        if not exact:
+            fqp.remember_active_set()
+            polished = fqp.active_set_solve(b, self.tol)
+            if polished is not None:
+                x = polished
         err = A @ x
         err -= b
         err[3:] *= scale
@@ -329,7 +336,6 @@ class WrenchDistributor:
             key, fqp, same, rows = fast
             if (
                 fqp.same is same
-                and fqp.qp is not None
                 and key == (points.shape, points.tobytes(), normals.tobytes(), active.tobytes())
             ):
                 found = self._same_solution(fqp, same[2], wrench)

@@ -211,6 +211,8 @@ class ForceQP:
         the wrench rows (A and C unchanged, iterations capped). Returns (x (3 ka,) or None unless
         solved with a primal residual <= tol, iterations)."""
         qp = self.qp
+        if qp is None:  # the last answer was exact (:meth:`exact_solve`): no ProxSuite state to start from
+            return None, 0
         cap = min(_WARM_MAX_ITER, self.settings["max_iter"])
         if cap != self.cap:
             qp.settings.max_iter = self.cap = cap
@@ -235,6 +237,18 @@ class ForceQP:
         lower = np.flatnonzero(on & near_l & ~near_u)
         self.active = (upper, lower)
         self.kkt = None
+
+    def exact_solve(self, b: Array, tol: float) -> Array | None:
+        """The optimum for the wrench rows' right-hand side b (6,) by :meth:`active_set_solve` from a fixed
+        start, every normal force at its least value (where a distribution that holds the object mostly
+        ends), or None when that does not settle within ``2 n_in`` corrections (or the start's KKT matrix
+        is singular, as with fewer than three contacts). The answer, when found, is the QP's unique optimum
+        to the last bit whatever the process; ProxSuite state is not touched (``qp`` is dropped: it belongs
+        to another problem)."""
+        self.qp = None
+        self.active = (np.zeros(0, dtype=np.intp), np.asarray(self.normal_rows, dtype=np.intp))
+        self.kkt = None
+        return self.active_set_solve(b, tol, rounds=2 * self.n_in)
 
     def active_set_solve(self, b: Array, tol: float, rounds: int = 6) -> Array | None:
         """Minimiser of |x|^2 / 2 with A x = b and the active rows at their bounds, or None unless it satisfies
