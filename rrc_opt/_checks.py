@@ -13,10 +13,12 @@ from numpy.typing import ArrayLike, NDArray
 
 from .errors import InvalidInputError
 
-__all__ = ["as_array", "unit_quaternion", "positive", "number", "as_rng"]
+__all__ = ["as_array", "unit_quaternion", "positive", "number", "as_rng", "UNIT_ROUNDING"]
 
 _F64 = np.dtype(np.float64)
 _add_reduce = np.add.reduce
+UNIT_ROUNDING = 4 * np.finfo(np.float64).eps
+"""A quaternion norm within this of 1 is left as it is (dividing by it would only move the last bits)."""
 
 
 def as_array(value: ArrayLike, shape: tuple[int, ...], name: str) -> NDArray[np.float64]:
@@ -47,7 +49,8 @@ def as_array(value: ArrayLike, shape: tuple[int, ...], name: str) -> NDArray[np.
 
 
 def unit_quaternion(value: ArrayLike, name: str, tol: float = 1e-3) -> NDArray[np.float64]:
-    """Return ``value`` as a (4,) unit quaternion (x, y, z, w), renormalised.
+    """Return ``value`` as a (4,) unit quaternion (x, y, z, w), renormalised unless its norm is 1 to within
+    rounding (then it is kept as given, so that a pose read from a file is written back unchanged).
 
     Raises :class:`InvalidInputError` when its norm differs from 1 by more than
     ``tol`` (a zero quaternion included).
@@ -56,7 +59,7 @@ def unit_quaternion(value: ArrayLike, name: str, tol: float = 1e-3) -> NDArray[n
     n = float(np.linalg.norm(q))
     if abs(n - 1.0) > tol:
         raise InvalidInputError(f"{name} must be a unit quaternion (x, y, z, w), got {q.tolist()} with norm {n:.6g}")
-    out: NDArray[np.float64] = q / n
+    out: NDArray[np.float64] = q / n if abs(n - 1.0) > UNIT_ROUNDING else q.copy()
     return out
 
 

@@ -57,7 +57,7 @@ def _run(args: argparse.Namespace) -> int:
     try:
         state = State(robot.default_q, np.zeros(9), start, scene.obj)
         options = EpisodeOptions(duration=args.duration, plan=PlanOptions(seed=args.seed))
-        res = plan_and_execute(state, goal, options=options, sim=scene)
+        res = plan_and_execute(state, goal, options=options, platform=scene)
     finally:
         log.removeHandler(handler)
     print(f"result: reward {res.reward:.1f} over {res.steps} steps (mean cost {res.mean_cost:.4f}), "
@@ -81,6 +81,8 @@ def _eval(args: argparse.Namespace) -> int:
     if unknown:
         raise InvalidInputError(f"unknown variant(s) {unknown}; known: {', '.join(known)} (or 'ablations')")
     common = dict(parse_override(text) for text in args.set)
+    if args.platform is not None:
+        common["platform"] = args.platform
     variants = {n: {**known[n], **common} for n in names}
     objects = [o for o in args.objects.split(",") if o]
     try:
@@ -202,6 +204,9 @@ def main(argv: list[str] | None = None) -> int:
     ev.add_argument("--variants-file", help="a TOML or JSON file of named variants")
     ev.add_argument("--set", action="append", default=[], metavar="PATH=VALUE",
                     help="an option override for every variant, e.g. plan.mode=rrt_only (repeatable)")
+    ev.add_argument("--platform", choices=["mujoco", "pybullet"],
+                    help="run every variant on this platform (the variant 'pybullet' runs on the organisers' "
+                         "simulator beside the others)")
     ev.add_argument("--jobs", type=int, default=None, help="worker processes (default: all cores)")
     ev.add_argument("--backend", choices=["process", "ray"], default="process")
     ev.add_argument("--ray-address", help="join the Ray cluster at this address (default: a local Ray)")

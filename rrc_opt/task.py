@@ -71,36 +71,50 @@ class Goal:
         validate_goal(self.pose, self.level, self.obj)
         object.__setattr__(self, "level", int(self.level))
 
-    def to_dict(self) -> dict[str, Any]:
-        """The RRC goal format ``{"difficulty": ..., "goal": {"position": ..., "orientation": ...}}``."""
-        return {
-            "difficulty": self.level,
-            "goal": {"position": self.pose.position.tolist(), "orientation": self.pose.orientation.tolist()},
-        }
+    def to_dict(self, *, bare: bool = False) -> dict[str, Any]:
+        """The RRC goal format ``{"difficulty": ..., "goal": {"position": ..., "orientation": ...}}``, or with
+        ``bare`` the pose alone, ``{"position": ..., "orientation": ...}`` (what the organisers'
+        ``move_cube.goal_to_json`` writes)."""
+        pose = {"position": self.pose.position.tolist(), "orientation": self.pose.orientation.tolist()}
+        return pose if bare else {"difficulty": self.level, "goal": pose}
 
-    def to_json(self, path: str | os.PathLike[str] | None = None) -> str:
-        """Serialise to the RRC goal JSON format; also write it to ``path`` when given."""
-        text = json.dumps(self.to_dict())
+    def to_json(self, path: str | os.PathLike[str] | None = None, *, bare: bool = False) -> str:
+        """Serialise to the RRC goal JSON format (``bare``: the pose alone, see :meth:`to_dict`); also write it
+        to ``path`` when given."""
+        text = json.dumps(self.to_dict(bare=bare))
         if path is not None:
             with open(path, "w", encoding="utf-8") as f:
                 f.write(text)
         return text
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any], obj: ObjectSpec | str = "cube") -> Goal:
-        """Read the RRC goal format (see :meth:`to_dict`). The format does not name the object: pass ``obj``."""
+    def from_dict(cls, data: Mapping[str, Any], obj: ObjectSpec | str = "cube", level: int | None = None) -> Goal:
+        """Read either RRC goal format (see :meth:`to_dict`). Neither names the object: pass ``obj``. The bare
+        pose carries no difficulty: pass ``level`` (with the other format it must match the file's, if given)."""
+        if not isinstance(data, Mapping):
+            raise InvalidInputError(f"goal data must be a JSON object, got {data!r}")
         try:
-            goal = data["goal"]
-            return cls(Pose(goal["position"], goal["orientation"]), data["difficulty"], get_object(obj))
+            if "goal" in data:
+                pose, file_level = data["goal"], data["difficulty"]
+                if level is not None and level != file_level:
+                    raise InvalidInputError(f"level {level!r} given for a goal of difficulty {file_level!r}")
+            else:
+                pose, file_level = data, level
+                if file_level is None:
+                    raise InvalidInputError(
+                        f"a bare goal pose {dict(data)!r} has no difficulty: pass level (1, 2, 3 or 4)")
+            return cls(Pose(pose["position"], pose["orientation"]), file_level, get_object(obj))
         except (KeyError, TypeError) as exc:
             raise InvalidInputError(
                 'goal data must look like {"difficulty": 4, "goal": {"position": [x, y, z], '
-                f'"orientation": [x, y, z, w]}}}}, got {data!r}'
+                '"orientation": [x, y, z, w]}} or {"position": [x, y, z], "orientation": [x, y, z, w]}, '
+                f"got {data!r}"
             ) from exc
 
     @classmethod
-    def from_json(cls, source: str | os.PathLike[str], obj: ObjectSpec | str = "cube") -> Goal:
-        """Read a goal from a JSON string or from a file path."""
+    def from_json(cls, source: str | os.PathLike[str], obj: ObjectSpec | str = "cube",
+                  level: int | None = None) -> Goal:
+        """Read a goal in either format (see :meth:`from_dict`) from a JSON string or from a file path."""
         text = str(source)
         if not text.lstrip().startswith("{"):
             with open(source, encoding="utf-8") as f:
@@ -109,7 +123,7 @@ class Goal:
             data = json.loads(text)
         except json.JSONDecodeError as exc:
             raise InvalidInputError(f"goal is not valid JSON: {exc}") from exc
-        return cls.from_dict(data, obj)
+        return cls.from_dict(data, obj, level)
 
 
 @dataclass(frozen=True, eq=False)

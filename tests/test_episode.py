@@ -62,7 +62,7 @@ def test_plan_and_execute_rejects_bad_input(robot):
     with pytest.raises(InvalidInputError):
         plan_and_execute(state, sample_goal(2, CUBOID, 0))
     with pytest.raises(InvalidInputError):
-        plan_and_execute(state, goal, sim=build_scene("cuboid"))
+        plan_and_execute(state, goal, platform=build_scene("cuboid"))
     with pytest.raises(InvalidInputError):
         plan_and_execute(state, goal, options=PlanOptions())
 
@@ -77,7 +77,7 @@ def test_cube_level_2_episode_lifts_the_cube_to_the_goal(robot, scene, seed):
     start = sample_initial_pose(CUBE, rng)
     goal = sample_goal(2, CUBE, rng)
     state = State(robot.default_q, np.zeros(9), start, CUBE)
-    res = plan_and_execute(state, goal, options=EpisodeOptions(duration=12.0, **_DETERMINISTIC), sim=scene)
+    res = plan_and_execute(state, goal, options=EpisodeOptions(duration=12.0, **_DETERMINISTIC), platform=scene)
     assert res.steps == 12000
     assert res.final_cost < 0.01  # the cube is held within ~2 mm of the goal at the end
     assert res.events[-1][1] == "episode over"
@@ -110,7 +110,7 @@ def test_cube_level_2_episode_with_object_pose_feedback(robot, scene):
     goal = sample_goal(2, CUBE, rng)
     control = ControlOptions(kp_pos=20.0, kd_pos=0.5, kp_rot=0.05, kd_rot=0.002)
     res = plan_and_execute(State(robot.default_q, np.zeros(9), start, CUBE), goal,
-                           options=EpisodeOptions(duration=8.0, control=control, **_DETERMINISTIC), sim=scene)
+                           options=EpisodeOptions(duration=8.0, control=control, **_DETERMINISTIC), platform=scene)
     assert res.final_cost < 0.01 and res.drops == 0
     assert any(text == "trajectory done; holding" for _, text in res.events)
 
@@ -121,7 +121,7 @@ def test_cube_level_1_episode_carries_places_and_lets_go(robot, scene):
     goal = sample_goal(1, CUBE, rng)
     state = State(robot.default_q, np.zeros(9), start, CUBE)
     opts = EpisodeOptions(duration=10.0, stop_at="placed at the goal", **_DETERMINISTIC)
-    res = plan_and_execute(state, goal, options=opts, sim=scene)
+    res = plan_and_execute(state, goal, options=opts, platform=scene)
     assert res.events[-2][1] == "placed at the goal; waiting" and res.steps < 10000
     assert res.final_cost < 0.02  # resting on the floor within ~8 mm of the goal
     assert abs(res.final_pose.position[2] - CUBE.min_height) < 1e-3
@@ -142,7 +142,7 @@ def test_cube_regrasp_episode_sets_down_at_the_via_pose_and_goes_on(robot, scene
     state = State(robot.default_q, np.zeros(9), start, CUBE)
     opts = EpisodeOptions(duration=8.0, plan=dataclasses.replace(_DETERMINISTIC["plan"], regrasp="always"),
                           count_planning_time=False)
-    res = plan_and_execute(state, goal, options=opts, sim=scene)
+    res = plan_and_execute(state, goal, options=opts, platform=scene)
     texts = [text for _, text in res.events]
     assert "set down for a regrasp" in texts and "trajectory done; holding" in texts
     first, second = res.plans[0], res.plans[1]
@@ -162,7 +162,7 @@ def test_plans_from_outside_the_workspace_do_not_use_up_the_plans(robot, scene):
     start = Pose(start.position + [0.0, 0.0, 0.12], start.orientation)
     goal = sample_goal(1, CUBE, rng)
     opts = EpisodeOptions(duration=4.0, max_plans=1, **_DETERMINISTIC)
-    res = plan_and_execute(State(robot.default_q, np.zeros(9), start, CUBE), goal, options=opts, sim=scene)
+    res = plan_and_execute(State(robot.default_q, np.zeros(9), start, CUBE), goal, options=opts, platform=scene)
     statuses = [p.status for p in res.plans]
     assert statuses[0] == "start_infeasible" and len(statuses) >= 2
     assert statuses[-1] != "start_infeasible" and statuses.count("start_infeasible") == len(statuses) - 1
@@ -183,12 +183,12 @@ def test_cube_level_4_episode_aligns_in_tilts_and_turns(robot, scene):
     assert len(steps) >= 2 and not np.all(down(start.orientation) == down(target))
     state = State(robot.default_q, np.zeros(9), start, CUBE)
     # Straight to the goal first: here that plan does not end near it, so the align steps come next.
-    probe = plan_and_execute(state, goal, options=EpisodeOptions(duration=20.0, stop_at="aligning"), sim=scene)
+    probe = plan_and_execute(state, goal, options=EpisodeOptions(duration=20.0, stop_at="aligning"), platform=scene)
     assert len(probe.plans) == 1 and probe.events[-2][1].startswith("aligning")
     assert not (probe.plans[0].found and probe.plans[0].cost <= EpisodeOptions().direct_tolerance)
     assert probe.steps == round(1000 * probe.plans[0].stats.work_time)  # the robot waited for that plan alone
     assert probe.planning_time == pytest.approx(probe.plans[0].stats.work_time)
-    res = plan_and_execute(state, goal, sim=scene, options=EpisodeOptions(
+    res = plan_and_execute(state, goal, platform=scene, options=EpisodeOptions(
         duration=20.0, stop_at="trajectory done", direct_first=False, **_DETERMINISTIC))
     texts = [text for _, text in res.events]
     to_go = [int(t.split("(")[1].split()[0]) for t in texts if t.startswith("aligning")]

@@ -1,7 +1,9 @@
 """The episode loop: plan, approach, grasp, track, hold, and re-plan after a drop, in MuJoCo at 1 kHz.
 
 :func:`plan_and_execute` runs one RRC episode (by default 2 minutes of
-simulated time) on a :class:`~rrc_opt.model.mujoco_scene.MujocoScene`:
+simulated time) on a :class:`~rrc_opt.model.platform.Platform`: the embedded MuJoCo simulation
+(:class:`~rrc_opt.model.mujoco_scene.MujocoScene`, the default) or the organisers' PyBullet simulator
+(:class:`~rrc_opt.model.pybullet_platform.PyBulletPlatform`):
 
 1. **plan** a grasp and a timed trajectory from the current state
    (:meth:`~rrc_opt.planning.Planner.plan`). With ``count_planning_time`` the
@@ -64,7 +66,7 @@ from numpy.typing import NDArray
 
 from ..errors import InvalidInputError
 from ..geometry import Pose
-from ..model.mujoco_scene import MujocoScene
+from ..model.platform import PLATFORMS, Platform, make_platform
 from ..planning import Plan, planner_for
 from ..task import Goal, State
 from .options import EpisodeOptions
@@ -117,18 +119,23 @@ class EpisodeResult:
 
 
 def plan_and_execute(state: State, goal: Goal, *, options: EpisodeOptions | None = None,
-                     sim: MujocoScene | None = None) -> EpisodeResult:
-    """Run one episode from ``state`` towards ``goal`` on the MuJoCo simulation (see the module docstring).
+                     platform: Platform | str | None = None) -> EpisodeResult:
+    """Run one episode from ``state`` towards ``goal`` on a platform (see the module docstring).
 
     Args:
         state: the start: joints (9,) [rad], joint velocities, the object's pose (resting).
         goal: the :class:`~rrc_opt.Goal` (pose, level, object).
         options: :class:`EpisodeOptions` (default: a 2-minute episode).
-        sim: a :class:`~rrc_opt.model.mujoco_scene.MujocoScene` of the goal's object; built when None.
-            It is reset to ``state``.
+        platform: a :class:`~rrc_opt.model.platform.Platform` of the goal's object (a
+            :class:`~rrc_opt.model.mujoco_scene.MujocoScene`, a
+            :class:`~rrc_opt.model.pybullet_platform.PyBulletPlatform`), or the name of one
+            (``"mujoco"``, ``"pybullet"``); None: ``options.platform``. A platform given by name (or None) is
+            built here, the MuJoCo scene with ``options.scene``; a platform object is used as it is. It is
+            reset to ``state``.
 
     Returns:
-        An :class:`EpisodeResult` with the reward, the final pose, the plans and the log of events.
+        An :class:`EpisodeResult` with the reward (on the object's true pose), the final pose, the plans and
+        the log of events.
     """
     options = options or EpisodeOptions()
     if not isinstance(options, EpisodeOptions):
@@ -138,10 +145,16 @@ def plan_and_execute(state: State, goal: Goal, *, options: EpisodeOptions | None
     if state.obj != goal.obj:
         raise InvalidInputError(f"state is for the {state.obj.name}, goal for the {goal.obj.name}")
     t0 = time.perf_counter()
-    if sim is None:
-        sim = options.scene.build(goal.obj)
-    elif not isinstance(sim, MujocoScene) or sim.obj != goal.obj:
-        raise InvalidInputError(f"sim must be a MujocoScene of the {goal.obj.name}")
+    name = options.platform if platform is None else platform
+    if isinstance(name, str):
+        if name not in PLATFORMS:
+            raise InvalidInputError(f"platform must be one of {PLATFORMS} or a Platform, got {name!r}")
+        sim = options.scene.build(goal.obj) if name == "mujoco" else make_platform(name, goal.obj)
+    elif isinstance(name, Platform) and getattr(name, "obj", None) == goal.obj:
+        sim = name
+    else:
+        raise InvalidInputError(f"platform must be a Platform of the {goal.obj.name} or one of {PLATFORMS}, "
+                                f"got {name!r}")
     sim.reset(state.q, state.dq, state.object_pose)
     planner = planner_for(goal.obj)
     if options.plan.mode != "rrt_only":
@@ -150,7 +163,7 @@ def plan_and_execute(state: State, goal: Goal, *, options: EpisodeOptions | None
     with contextlib.suppress(EpisodeOver):
         runner.run()
     runner.log("episode over", final=True)
-    pose = sim.object_pose()
+    pose = sim.true_object_pose()
     total = time.perf_counter() - t0
     return EpisodeResult(
         reward=-runner.total_cost,

@@ -10,6 +10,7 @@ from .._checks import number
 from ..errors import InvalidInputError
 from ..model.mujoco_scene import SceneOptions
 from ..model.objects import get_object
+from ..model.platform import PLATFORMS
 from ..planning import PlanOptions
 from ..traj.timing import TimingOptions
 from .controller import ControlOptions
@@ -83,6 +84,9 @@ class EpisodeOptions:
         scene: :class:`~rrc_opt.model.mujoco_scene.SceneOptions`: the simulated world (friction, mass,
             fingertip contacts) of the scene :func:`plan_and_execute` builds (a scene passed to it is used
             as it is); the planner and the controller keep the object's nominal values.
+        platform: where the episode runs when :func:`plan_and_execute` is given no platform: ``"mujoco"``
+            (the embedded MuJoCo scene, built with ``scene``) or ``"pybullet"`` (the organisers'
+            ``trifinger_simulation``; see :mod:`rrc_opt.model.pybullet_platform`).
         stop_at: end the episode early at the first event whose text starts with this (None: run the
             whole ``duration``); the reward then covers the steps run.
     """
@@ -113,6 +117,7 @@ class EpisodeOptions:
     direct_tolerance: float = 0.05
     control_period: float = 0.005
     scene: SceneOptions = field(default_factory=SceneOptions)
+    platform: str = "mujoco"
     stop_at: str | None = None
 
     def goes_direct(self, obj: str) -> bool:
@@ -156,5 +161,7 @@ class EpisodeOptions:
                 raise InvalidInputError(f"EpisodeOptions.{name} must be a bool or a tuple of object names, got {d!r}")
             for obj in d if isinstance(d, tuple) else ():
                 get_object(obj)  # an unknown name raises, naming the known ones
+        if self.platform not in PLATFORMS:
+            raise InvalidInputError(f"EpisodeOptions.platform must be one of {PLATFORMS}, got {self.platform!r}")
         if self.stop_at is not None and not isinstance(self.stop_at, str):
             raise InvalidInputError(f"EpisodeOptions.stop_at must be a string or None, got {self.stop_at!r}")

@@ -19,7 +19,7 @@ from scipy.spatial.transform import Rotation
 
 from ..geometry import Pose, rotation_error
 from ..grasp.grasp import Grasp
-from ..model.mujoco_scene import MujocoScene
+from ..model.platform import Platform
 from ..model.trifinger import TriFinger
 from ..planning import Plan, Planner
 from ..planning.alignment import alignment_steps
@@ -91,12 +91,12 @@ class EpisodeRunner:
     (planning wall time [s]).
     """
 
-    def __init__(self, sim: MujocoScene, goal: Goal, options: EpisodeOptions, planner: Planner) -> None:
+    def __init__(self, sim: Platform, goal: Goal, options: EpisodeOptions, planner: Planner) -> None:
         self.sim, self.goal, self.o = sim, goal, options
         self.planner = planner
         self.robot: TriFinger = planner.robot
-        self.n_steps = int(round(options.duration / sim.model.opt.timestep))
-        self.dt = float(sim.model.opt.timestep)
+        self.dt = float(sim.timestep)
+        self.n_steps = int(round(options.duration / self.dt))
         self.ctrl = GraspController(self.robot, sim.obj.mass, sim.obj.friction, options.control)
         c = options.control
         self.feedback = bool(c.kp_pos or c.kd_pos or c.kp_rot or c.kd_rot)  # object-pose references needed
@@ -301,10 +301,13 @@ class EpisodeRunner:
         g = ex.grasp
         drop = self.o.drop_distance
         Sq, Sdq, Sddq = S["q"], S["dq"], S["ddq"]
+        sim, start = self.sim, self.steps
         for i, k in self.periods(len(P)):  # one step per sample, a period from every k-th
             ref = ObjectReference(Pose(P[i], Q[i]), vel[i], acc[i]) if self.feedback else None
             pose = self.step(Sq[i], Sdq[i], Sddq[i], g, acc[i], reference=ref, n=k)
-            d = pose.position - P[i + k - 1]
+            # Against the reference of the step the observed pose was taken after (a camera's pose is late).
+            seen = int(round(sim.observed_at / self.dt)) - start - 1
+            d = pose.position - P[i + k - 1 if seen >= i + k - 1 else max(seen, 0)]
             if math.sqrt(d @ d) > drop:  # np.linalg.norm's numbers
                 return False
         return True
@@ -318,9 +321,12 @@ class EpisodeRunner:
         turn = self.o.tip_rotation_gain if self.goal.level == 4 else 0.0
         drop = self.o.drop_distance
         i, adjust_at = 0, period
+        sim, adjusted = self.sim, self.steps  # the step of the last change of the held pose
         while True:
             pose = self.step(q_ref, grasp=g, reference=ObjectReference(held) if self.feedback else None)
             i += self.k
+            if round(sim.observed_at / self.dt) <= adjusted:  # a pose taken before that (a camera's is late)
+                continue
             d = pose.position - held.position
             if math.sqrt(d @ d) > drop:  # np.linalg.norm's numbers
                 return False
@@ -339,6 +345,7 @@ class EpisodeRunner:
                 if r.found and np.max(np.abs(r.q - q_ref)) < 0.2:
                     q_ref = r.q
                     held = Pose(held.position + shift, quat)
+                    adjusted = self.steps
 
     def goal_is_carried(self, goal: Goal) -> bool:
         return goal.level == 1 and self.o.carry_height > 0.0

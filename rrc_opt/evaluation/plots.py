@@ -139,7 +139,7 @@ def trace_episode(spec: EpisodeSpec) -> EpisodeResult:
     10 ms, and the events included)."""
     state, goal = episode_problem(spec.obj, spec.level, spec.index, spec.base_seed)
     options = spec.options()
-    return plan_and_execute(state, goal, options=options, sim=options.scene.build(spec.obj))
+    return plan_and_execute(state, goal, options=options, platform=options.scene.build(spec.obj))
 
 
 def cell_specs(rows: Sequence[Row], obj: str | None = None, level: int | None = None, variant: str | None = None,

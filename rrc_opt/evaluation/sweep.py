@@ -23,7 +23,9 @@ from typing import Any, Literal
 from ..control.episode import plan_and_execute
 from ..control.options import EpisodeOptions
 from ..errors import InvalidInputError
-from ..model.mujoco_scene import MujocoScene, SceneOptions
+from ..model.mujoco_scene import SceneOptions
+from ..model.objects import get_object
+from ..model.platform import Platform, make_platform
 from ..planning import PlanOptions, planner_for
 from ..task import evaluate_state
 from .bounds import lower_bound
@@ -109,7 +111,7 @@ def _spec_key(spec: EpisodeSpec) -> tuple[Any, ...]:
                     "options": dict(spec.overrides), "duration": spec.duration})
 
 
-_SCENES: dict[tuple[str, SceneOptions], MujocoScene] = {}
+_SCENES: dict[tuple[str, SceneOptions, str], Platform] = {}
 """The scenes of this process, per object and scene options (built once, reset per episode)."""
 
 
@@ -122,11 +124,12 @@ def run_episode(spec: EpisodeSpec) -> Row:
     try:
         state, goal = episode_problem(spec.obj, spec.level, spec.index, spec.base_seed)
         options = spec.options()
-        key = (spec.obj, options.scene)
+        key = (spec.obj, options.scene, options.platform)
         scene = _SCENES.get(key)
         if scene is None:
-            scene = _SCENES[key] = options.scene.build(spec.obj)
-        res = plan_and_execute(state, goal, options=options, sim=scene)
+            scene = _SCENES[key] = (options.scene.build(spec.obj) if options.platform == "mujoco"
+                                    else make_platform(options.platform, get_object(spec.obj)))
+        res = plan_and_execute(state, goal, options=options, platform=scene)
         tips = planner_for(spec.obj).robot.fingertip_positions(state.q)
         bound = lower_bound(state, goal, tips, options.duration, timing=options.plan.timing)
         row.update(reward=res.reward, reward_bound=bound.reward, final_cost=res.final_cost,

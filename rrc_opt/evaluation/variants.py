@@ -33,6 +33,8 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "rrt_then_opt": {"plan.mode": "rrt_then_opt"},
     "smooth_timing": {"plan.timing.profile": "smooth"},
     "feedback": {"control.kp_pos": 20.0, "control.kd_pos": 0.5, "control.kp_rot": 0.05, "control.kd_rot": 0.002},
+    # The same episodes on the organisers' simulator (trifinger_simulation, PyBullet; pip install rrc-opt[pybullet]).
+    "pybullet": {"platform": "pybullet"},
 }
 """Built-in variants by name: their overrides of the default :class:`~rrc_opt.control.EpisodeOptions`."""
 

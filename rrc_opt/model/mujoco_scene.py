@@ -53,11 +53,12 @@ import mujoco  # type: ignore[import-untyped]  # the MuJoCo bindings ship no typ
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .._checks import as_array, number, positive
+from .._checks import UNIT_ROUNDING, as_array, number, positive
 from ..errors import InvalidInputError, ModelError
 from ..geometry import Pose
 from ..workspace import ARENA_RADIUS
 from .objects import ObjectSpec, get_object
+from .platform import reset_arguments
 from .trifinger import FINGER_NAMES, TORQUE_LIMIT, TriFinger, package_dir, urdf_path, wall_mesh_path
 
 __all__ = [
@@ -355,12 +356,7 @@ class MujocoScene:
             object_pose: the object's pose (default: resting at the arena centre,
                 z = ``obj.min_height``, identity orientation); the object starts at rest.
         """
-        qa = as_array(q, (9,), "q")
-        dqa = np.zeros(9) if dq is None else as_array(dq, (9,), "dq")
-        if object_pose is None:
-            object_pose = Pose([0.0, 0.0, self.obj.min_height])
-        elif not isinstance(object_pose, Pose):
-            raise InvalidInputError(f"object_pose must be a Pose, got {type(object_pose).__name__}")
+        qa, dqa, object_pose = reset_arguments(q, dq, object_pose, self.obj)
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
         d.qpos[self.qpos_adr] = qa
@@ -431,6 +427,11 @@ class MujocoScene:
 
     # ------------------------------------------------------------- readings
     @property
+    def timestep(self) -> float:
+        """The physics step [s] (``model.opt.timestep``): one step of :meth:`advance`."""
+        return float(self.model.opt.timestep)
+
+    @property
     def time(self) -> float:
         """Simulated time [s] since the last reset."""
         return float(self.data.time)
@@ -455,8 +456,19 @@ class MujocoScene:
         # The checks of Pose() in two comparisons; what fails them goes through Pose() (and its errors).
         if not (abs(sq - 1.0) <= 1e-3 and math.isfinite(p.dot(p))):
             return Pose(p, q)
-        q /= math.sqrt(sq)  # as np.linalg.norm: the square root of the same dot product
+        n = math.sqrt(sq)  # as np.linalg.norm: the square root of the same dot product
+        if abs(n - 1.0) > UNIT_ROUNDING:  # as unit_quaternion: a norm of 1 to within rounding is kept
+            q /= n
         return Pose.unchecked(p, q)
+
+    @property
+    def observed_at(self) -> float:
+        """When the pose :meth:`object_pose` returns was taken [s]: now (:attr:`time`)."""
+        return float(self.data.time)
+
+    def true_object_pose(self) -> Pose:
+        """The same as :meth:`object_pose` (the scene observes the object exactly)."""
+        return self.object_pose()
 
     def object_velocity(self) -> Array:
         """(6,) object velocity: linear [m/s] (world frame), angular [rad/s] (object frame, MuJoCo's convention)."""
