@@ -150,3 +150,30 @@ def test_plan_and_execute_takes_a_platform_by_name():
         plan_and_execute(state, goal, platform="bullet")
     with pytest.raises(InvalidInputError):
         plan_and_execute(state, goal, platform=PyBulletPlatform("cube"))  # not the goal's object
+
+
+def test_the_real_robot_adapter_runs_on_the_organisers_front_end(cube_platform):
+    """RobotPlatform talks to any front end with the robot_interfaces calls: here the simulator's."""
+    from rrc_opt.errors import MissingDependencyError
+    from rrc_opt.model.robot_platform import RobotPlatform
+
+    with pytest.raises(MissingDependencyError):
+        RobotPlatform("cube")  # no robot software here
+    q = np.tile([0.0, 0.9, -1.7], 3)
+    cube_platform.reset(q)
+    frontend = cube_platform.frontend
+    frontend.append_desired_action(frontend.Action(torque=np.zeros(9)))
+    robot = RobotPlatform("cube", frontend=frontend)
+    assert isinstance(robot, Platform)
+    with pytest.raises(InvalidInputError, match="measured"):
+        robot.reset(q + 0.3)
+    robot.reset(q)
+    robot.set_pd_gains(3.0, 0.05)
+    robot.set_torques_unchecked(3.0 * q)
+    poses = np.empty((300, 7))
+    robot.advance(300, None, poses)
+    assert np.abs(robot.joint_positions() - q).max() < 0.1  # held near q (without gravity compensation)
+    assert np.allclose(robot.fingertip_positions(), cube_platform.fingertip_positions(), atol=1e-6)
+    seen = robot.object_pose()
+    assert np.array_equal(poses[-1, :3], seen.position)  # no ground truth: the reward's pose is the tracker's
+    assert 0.09 <= robot.time - robot.observed_at <= 0.19
