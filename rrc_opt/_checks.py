@@ -7,13 +7,19 @@ raises :class:`~rrc_opt.errors.InvalidInputError` naming the argument, the bad v
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .errors import InvalidInputError
 
-__all__ = ["as_array", "unit_quaternion", "positive", "number", "as_rng", "UNIT_ROUNDING"]
+__all__ = ["as_array", "unit_quaternion", "positive", "number", "optional_number", "integer", "flag", "choice",
+           "instance", "check_fields", "as_mask", "as_rng", "UNIT_ROUNDING"]
+
+T = TypeVar("T")
+S = TypeVar("S", bound=str)
 
 _F64 = np.dtype(np.float64)
 _add_reduce = np.add.reduce
@@ -37,9 +43,13 @@ def as_array(value: ArrayLike, shape: tuple[int, ...], name: str) -> NDArray[np.
         arr = value
     else:
         try:
-            arr = np.asarray(value, dtype=np.float64)
+            raw = np.asarray(value)
+            if raw.dtype.kind not in "fiu":  # no bools, complex numbers, strings or objects
+                raise TypeError(f"dtype {raw.dtype}")
+            arr = raw.astype(np.float64, copy=False)
         except (TypeError, ValueError) as exc:
-            raise InvalidInputError(f"{name} must be a numeric array of shape {_fmt(shape)}, got {value!r}") from exc
+            raise InvalidInputError(
+                f"{name} must be a numeric array of shape {_fmt(shape)}, got {_short(value)}") from exc
     if arr.shape != shape and (arr.ndim != len(shape) or any(s != -1 and s != n for s, n in zip(shape, arr.shape))):
         raise InvalidInputError(f"{name} must have shape {_fmt(shape)}, got shape {arr.shape}")
     # The sum is finite exactly when every element is (NaN and inf propagate).
@@ -64,25 +74,92 @@ def unit_quaternion(value: ArrayLike, name: str, tol: float = 1e-3) -> NDArray[n
 
 
 def positive(value: object, name: str) -> float:
-    """Return ``float(value)``, raising :class:`InvalidInputError` unless it converts to a finite number > 0."""
-    try:
-        v = float(value)  # type: ignore[arg-type]  # any value: what float() rejects is reported below
-    except (TypeError, ValueError) as exc:
-        raise InvalidInputError(f"{name} must be a positive number, got {value!r}") from exc
-    if not np.isfinite(v) or v <= 0.0:
-        raise InvalidInputError(f"{name} must be finite and > 0, got {value!r}")
-    return v
+    """Return ``value`` as a float, raising :class:`InvalidInputError` unless it is a real number (not a bool or
+    a string), finite and > 0."""
+    return number(value, name, strict=True)
 
 
-def number(value: object, name: str, *, low: float = 0.0, strict: bool = False) -> float:
+def number(value: object, name: str, *, low: float = 0.0, strict: bool = False, high: float = math.inf) -> float:
     """Return ``value`` as a float, raising :class:`InvalidInputError` unless it is a real number (not a
-    bool or a string), finite and >= ``low`` (> ``low`` when ``strict``)."""
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise InvalidInputError(f"{name} must be a number, got {value!r}")
-    v = float(value)
-    if not np.isfinite(v) or v < low or (strict and v == low):
-        raise InvalidInputError(f"{name} must be finite and {'>' if strict else '>='} {low:g}, got {value!r}")
+    bool or a string), finite and >= ``low`` (> ``low`` when ``strict``) and <= ``high``."""
+    ok = not isinstance(value, bool) and isinstance(value, (int, float, np.integer, np.floating))
+    v = float(value) if ok else math.nan  # type: ignore[arg-type]  # a real number, checked above
+    if not (math.isfinite(v) and (v > low if strict else v >= low) and v <= high):
+        bound = f"{'>' if strict else '>='} {low:g}" if high == math.inf else (
+            f"in {'(' if strict else '['}{low:g}, {high:g}]")
+        raise InvalidInputError(f"{name} must be a finite number {bound}, got {_short(value)}")
     return v
+
+
+def optional_number(value: object, name: str, *, low: float = 0.0, strict: bool = False,
+                    high: float = math.inf) -> float | None:
+    """None, or :func:`number` of ``value`` (the message says that None is valid too)."""
+    if value is None:
+        return None
+    try:
+        return number(value, name, low=low, strict=strict, high=high)
+    except InvalidInputError as exc:
+        raise InvalidInputError(f"{exc} (or None)") from None
+
+
+def integer(value: object, name: str, *, low: int = 0, high: int | None = None) -> int:
+    """Return ``value`` as an int, raising :class:`InvalidInputError` unless it is an integer (an ``int`` or a
+    NumPy integer: not a bool, a float or a string) in [``low``, ``high``]."""
+    v = int(value) if isinstance(value, (int, np.integer)) and not isinstance(value, bool) else None
+    if v is None or v < low or (high is not None and v > high):
+        bound = f">= {low}" if high is None else f"in [{low}, {high}]"
+        raise InvalidInputError(f"{name} must be an integer {bound}, got {_short(value)}")
+    return v
+
+
+def flag(value: object, name: str) -> bool:
+    """Return ``value`` as a bool, raising :class:`InvalidInputError` unless it is a ``bool`` or a NumPy bool."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise InvalidInputError(f"{name} must be a bool (True or False), got {value!r}")
+    return bool(value)
+
+
+def choice(value: object, name: str, choices: Sequence[S]) -> S:
+    """Return ``value``, raising :class:`InvalidInputError` unless it is one of the strings ``choices``."""
+    for c in choices:
+        if isinstance(value, str) and value == c:
+            return c
+    raise InvalidInputError(f"{name} must be one of {tuple(choices)}, got {value!r}")
+
+
+def instance(value: object, name: str, cls: type[T], *, allow_none: bool = False) -> T:
+    """Return ``value``, raising :class:`InvalidInputError` unless it is an instance of ``cls`` (or None, when
+    ``allow_none``)."""
+    if not isinstance(value, cls) and not (allow_none and value is None):
+        what = f"a {cls.__name__}" + (" or None" if allow_none else "")
+        raise InvalidInputError(f"{name} must be {what}, got {type(value).__name__} {_short(value)}")
+    return value  # type: ignore[return-value]  # None only when allowed
+
+
+def check_fields(obj: object, prefix: str, **checks: Callable[[object, str], object]) -> None:
+    """Check fields of the frozen dataclass ``obj`` when it is built: each named field's value goes through its
+    check (called with the value and the name ``prefix.field``) and is replaced by what the check returns (the
+    value in its canonical type: a float, an int, a bool)."""
+    for field, check in checks.items():
+        object.__setattr__(obj, field, check(getattr(obj, field), f"{prefix}.{field}"))
+
+
+def as_mask(value: ArrayLike, n: int, name: str) -> NDArray[np.bool_]:
+    """Return ``value`` as an (n,) bool array, raising :class:`InvalidInputError` unless it holds n booleans
+    (bools, or the integers 0 and 1)."""
+    try:
+        arr = np.asarray(value) if not isinstance(value, str) else np.empty(0)
+    except (TypeError, ValueError):  # ragged sequences
+        arr = np.empty(0)
+    if arr.shape != (n,) or not (arr.dtype.kind == "b" or (arr.dtype.kind in "iu" and np.all((arr == 0) | (arr == 1)))):
+        raise InvalidInputError(f"{name} must be ({n},) booleans, got {_short(value)}")
+    return arr.astype(bool, copy=False)
+
+
+def _short(value: object) -> str:
+    """``repr(value)``, cut to 80 characters."""
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
 
 
 def _fmt(shape: tuple[int, ...]) -> str:
@@ -93,6 +170,6 @@ def as_rng(rng: object) -> np.random.Generator:
     """Return ``rng`` as a generator: a ``numpy.random.Generator`` passes through, an int seeds a new one."""
     if isinstance(rng, np.random.Generator):
         return rng
-    if isinstance(rng, (int, np.integer)) and not isinstance(rng, bool):
+    if isinstance(rng, (int, np.integer)) and not isinstance(rng, bool) and rng >= 0:
         return np.random.default_rng(int(rng))
-    raise InvalidInputError(f"rng must be a numpy.random.Generator or an int seed, got {rng!r}")
+    raise InvalidInputError(f"rng must be a numpy.random.Generator or an int seed >= 0, got {_short(rng)}")

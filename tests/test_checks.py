@@ -5,7 +5,20 @@ import math
 import numpy as np
 import pytest
 
-from rrc_opt._checks import as_array, as_rng, number, positive, unit_quaternion
+from rrc_opt._checks import (
+    as_array,
+    as_mask,
+    as_rng,
+    check_fields,
+    choice,
+    flag,
+    instance,
+    integer,
+    number,
+    optional_number,
+    positive,
+    unit_quaternion,
+)
 from rrc_opt.errors import InvalidInputError
 
 
@@ -94,7 +107,7 @@ def test_number_rejects_bools_strings_non_finite_and_negative(value):
 
 def test_number_bounds():
     assert number(0.0, "x") == 0.0
-    with pytest.raises(InvalidInputError, match=r"x must be finite and > 0, got 0.0"):
+    with pytest.raises(InvalidInputError, match=r"x must be a finite number > 0, got 0.0"):
         number(0.0, "x", strict=True)
     assert number(2.0, "x", low=2.0) == 2.0
     with pytest.raises(InvalidInputError, match=r"> 2"):
@@ -102,7 +115,7 @@ def test_number_bounds():
     with pytest.raises(InvalidInputError, match=r">= 2"):
         number(1.5, "x", low=2.0)
     assert number(-3, "x", low=-5.0) == -3.0
-    with pytest.raises(InvalidInputError, match="x must be a number, got True"):
+    with pytest.raises(InvalidInputError, match="x must be a finite number >= 0, got True"):
         number(True, "x")
 
 
@@ -114,8 +127,8 @@ def test_as_rng():
         assert isinstance(a, np.random.Generator)
         np.testing.assert_array_equal(a.uniform(size=5), b.uniform(size=5))
     assert as_rng(5) is not as_rng(5)
-    for bad in (True, 1.0, "1", None, np.random.RandomState(0), [1]):
-        with pytest.raises(InvalidInputError, match=r"rng must be a numpy\.random\.Generator or an int seed"):
+    for bad in (True, 1.0, "1", None, np.random.RandomState(0), [1], -1):
+        with pytest.raises(InvalidInputError, match=r"rng must be a numpy\.random\.Generator or an int seed >= 0"):
             as_rng(bad)
 
 
@@ -130,3 +143,73 @@ def test_as_array_checks_float64_arrays_of_the_exact_shape(bad):
             as_array(a, shape, "x")
     with pytest.raises(InvalidInputError, match=r"x must have shape \(3,\)"):
         as_array(np.zeros(4), (3,), "x")
+
+
+@pytest.mark.parametrize("value", [[True, False, True], np.ones(3, bool), [1j, 0, 0], ["1", "2", "3"], [None, 1, 2]])
+def test_as_array_rejects_bools_complex_numbers_strings_and_objects(value):
+    with pytest.raises(InvalidInputError, match=r"x must be a numeric array of shape \(3,\)"):
+        as_array(value, (3,), "x")
+
+
+def test_positive_rejects_bools_and_numeric_strings():
+    for bad in (True, np.bool_(True), "1.5", "2"):
+        with pytest.raises(InvalidInputError, match=r"mass must be a finite number > 0"):
+            positive(bad, "mass")
+
+
+def test_number_upper_bound_and_optional_number():
+    assert number(1.0, "x", high=1.0) == 1.0
+    with pytest.raises(InvalidInputError, match=r"x must be a finite number in \(0, 1\], got 1.5"):
+        number(1.5, "x", strict=True, high=1.0)
+    assert optional_number(None, "x") is None and optional_number(2, "x") == 2.0
+    with pytest.raises(InvalidInputError, match=r"x must be a finite number >= 0, got -1 \(or None\)"):
+        optional_number(-1, "x")
+
+
+def test_integer():
+    assert integer(3, "n") == 3 and type(integer(np.int64(3), "n")) is int
+    assert integer(5, "n", low=1, high=5) == 5
+    for bad in (2.0, True, "3", -1, None):
+        with pytest.raises(InvalidInputError, match=r"n must be an integer >= 0, got "):
+            integer(bad, "n")
+    with pytest.raises(InvalidInputError, match=r"n must be an integer in \[1, 5\], got 7"):
+        integer(7, "n", low=1, high=5)
+
+
+def test_flag_choice_and_instance():
+    assert flag(np.bool_(True), "f") is True and flag(False, "f") is False
+    for bad in (0, 1, "True", None):
+        with pytest.raises(InvalidInputError, match=r"f must be a bool"):
+            flag(bad, "f")
+    assert choice("b", "mode", ("a", "b")) == "b"
+    for bad in ("c", None, 1, ["a"]):
+        with pytest.raises(InvalidInputError, match=r"mode must be one of \('a', 'b'\)"):
+            choice(bad, "mode", ("a", "b"))
+    assert instance(2.5, "x", float) == 2.5 and instance(None, "x", float, allow_none=True) is None
+    with pytest.raises(InvalidInputError, match=r"x must be a float or None, got str 'a'"):
+        instance("a", "x", float, allow_none=True)
+
+
+def test_as_mask():
+    np.testing.assert_array_equal(as_mask([True, False, 1], 3, "active"), [True, False, True])
+    for bad in ([True, False], [2, 0, 1], [0.5, 1, 0], "abc", [None] * 3, [[True], [False, True], []]):
+        with pytest.raises(InvalidInputError, match=r"active must be \(3,\) booleans"):
+            as_mask(bad, 3, "active")
+
+
+def test_check_fields_replaces_the_values_by_the_checked_ones():
+    from dataclasses import dataclass
+    from functools import partial
+
+    @dataclass(frozen=True)
+    class Options:
+        n: object = 1
+        x: object = 0.5
+
+        def __post_init__(self):
+            check_fields(self, "Options", n=partial(integer, low=1), x=number)
+
+    o = Options(np.int64(2), np.float32(0.25))
+    assert type(o.n) is int and o.n == 2 and type(o.x) is float and o.x == 0.25
+    with pytest.raises(InvalidInputError, match=r"Options.n must be an integer >= 1, got 0"):
+        Options(n=0)
