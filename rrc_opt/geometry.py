@@ -30,6 +30,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
 from ._checks import as_array, unit_quaternion
+from .errors import InvalidInputError
 
 __all__ = [
     "POSITION_SCALE",
@@ -57,6 +58,8 @@ Array = NDArray[np.float64]
 
 POSITION_SCALE = 0.39
 """Position length [m] equivalent to a rotation of pi in :func:`distance`."""
+_ORTHONORMAL_TOL = 1e-6
+"""Largest entry of ``R^T R - I`` of a rotation matrix given to :meth:`Pose.from_matrix`."""
 
 
 # ------------------------------------------------------------------ quaternions
@@ -281,9 +284,15 @@ class Pose:
 
     @classmethod
     def from_matrix(cls, T: ArrayLike) -> Pose:
-        """Build from a (4, 4) homogeneous transform."""
+        """Build from a (4, 4) homogeneous transform: a rotation matrix (orthonormal to 1e-6, determinant +1),
+        a translation [m] and the last row (0, 0, 0, 1); :class:`~rrc_opt.InvalidInputError` otherwise."""
         M = as_array(T, (4, 4), "T")
-        return cls(M[:3, 3], matrix_to_quat(M[:3, :3]))
+        R = M[:3, :3]
+        if not (np.abs(R.T @ R - np.eye(3)).max() <= _ORTHONORMAL_TOL and np.linalg.det(R) > 0.0
+                and np.array_equal(M[3], [0.0, 0.0, 0.0, 1.0])):
+            raise InvalidInputError(f"T must be a homogeneous transform (a rotation matrix, a translation, the last "
+                                    f"row (0, 0, 0, 1)), got {np.round(M, 6).tolist()}")
+        return cls(M[:3, 3], matrix_to_quat(R))
 
     def transform(self, points: ArrayLike) -> Array:
         """Map (k, 3) (or (3,)) points from this pose's frame to the parent frame."""

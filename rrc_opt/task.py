@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
-from ._checks import as_array, as_rng, unit_quaternion
+from ._checks import as_array, as_rng, instance, unit_quaternion
 from .errors import InvalidInputError
 from .geometry import Pose, quat_to_matrix, rotation_angle, yaw_quat
 from .model.objects import CUBE, ObjectSpec, get_object
@@ -66,8 +66,6 @@ class Goal:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "obj", get_object(self.obj))
-        if not isinstance(self.pose, Pose):
-            raise InvalidInputError(f"pose must be a Pose, got {type(self.pose).__name__}")
         validate_goal(self.pose, self.level, self.obj)
         object.__setattr__(self, "level", int(self.level))
 
@@ -103,6 +101,8 @@ class Goal:
                 if file_level is None:
                     raise InvalidInputError(
                         f"a bare goal pose {dict(data)!r} has no difficulty: pass level (1, 2, 3 or 4)")
+            if not isinstance(pose, Mapping):
+                raise TypeError(f"the pose {pose!r} is not a mapping")
             return cls(Pose(pose["position"], pose["orientation"]), file_level, get_object(obj))
         except (KeyError, TypeError) as exc:
             raise InvalidInputError(
@@ -115,14 +115,20 @@ class Goal:
     def from_json(cls, source: str | os.PathLike[str], obj: ObjectSpec | str = "cube",
                   level: int | None = None) -> Goal:
         """Read a goal in either format (see :meth:`from_dict`) from a JSON string or from a file path."""
+        if not isinstance(source, (str, os.PathLike)):
+            raise InvalidInputError(f"source must be a JSON string or a file path, got {type(source).__name__}")
         text = str(source)
         if not text.lstrip().startswith("{"):
-            with open(source, encoding="utf-8") as f:
-                text = f.read()
+            try:
+                with open(source, encoding="utf-8") as f:
+                    text = f.read()
+            except (OSError, UnicodeDecodeError) as exc:
+                raise InvalidInputError(f"source {text[:80]!r} is neither goal JSON ('{{...}}') nor a readable "
+                                        f"goal file: {exc}") from exc
         try:
             data = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise InvalidInputError(f"goal is not valid JSON: {exc}") from exc
+        except (json.JSONDecodeError, RecursionError) as exc:
+            raise InvalidInputError(f"goal source is not valid JSON: {exc}") from exc
         return cls.from_dict(data, obj, level)
 
 
@@ -150,8 +156,7 @@ class State:
         object.__setattr__(self, "q", q)
         object.__setattr__(self, "dq", dq)
         object.__setattr__(self, "obj", get_object(self.obj))
-        if not isinstance(self.object_pose, Pose):
-            raise InvalidInputError(f"object_pose must be a Pose, got {type(self.object_pose).__name__}")
+        instance(self.object_pose, "object_pose", Pose)
 
 
 def _check_level(level: object) -> int:
@@ -257,8 +262,7 @@ def validate_goal(pose: Pose, level: int, obj: ObjectSpec | str = "cube") -> Non
     """
     _check_level(level)
     spec = get_object(obj)
-    if not isinstance(pose, Pose):
-        raise InvalidInputError(f"pose must be a Pose, got {type(pose).__name__}")
+    instance(pose, "pose", Pose)
     violation = workspace_violation(spec.corners, pose)
     if violation:
         raise InvalidInputError(f"goal pose {pose!r} for the {spec.name} is outside the workspace: {violation}")
@@ -273,8 +277,7 @@ def goal_cost(goal: Goal) -> Callable[[ArrayLike, ArrayLike], float]:
     is the rotation angle between the actual and the goal orientation for the cube, and the angle between
     the long (y) axes for the cuboid (:func:`orientation_error`).
     """
-    if not isinstance(goal, Goal):
-        raise InvalidInputError(f"goal must be a Goal, got {type(goal).__name__}")
+    instance(goal, "goal", Goal)
     gx, gy, gz = (float(v) for v in goal.pose.position)
     gq = goal.pose.orientation
     level4, long_axis = goal.level == 4, goal.obj.long_axis_cost
@@ -300,8 +303,7 @@ def goal_costs(goal: Goal) -> Callable[[Array, Array], Array]:
     """:func:`goal_cost` for many poses at once: ``costs(positions (n, 3), quaternions (n, 4) (x, y, z, w))
     -> (n,)``, the same formulas vectorised (equal to :func:`goal_cost` to rounding; the quaternions are
     normalised first)."""
-    if not isinstance(goal, Goal):
-        raise InvalidInputError(f"goal must be a Goal, got {type(goal).__name__}")
+    instance(goal, "goal", Goal)
     g = goal.pose.position
     gq = goal.pose.orientation
     level4, long_axis = goal.level == 4, goal.obj.long_axis_cost
@@ -326,13 +328,13 @@ def goal_costs(goal: Goal) -> Callable[[Array, Array], Array]:
 
 def evaluate_state(goal: Goal, pose: Pose) -> float:
     """The RRC per-step cost of the object at ``pose`` for ``goal`` (see :func:`goal_cost`)."""
-    if not isinstance(pose, Pose):
-        raise InvalidInputError(f"pose must be a Pose, got {type(pose).__name__}")
+    instance(pose, "pose", Pose)
     return goal_cost(goal)(pose.position, pose.orientation)
 
 
 def orientation_error(goal: Goal, orientation: ArrayLike) -> float:
     """Orientation part of the level-4 cost, in [0, 1]: angle / pi (long-axis angle for the cuboid)."""
+    instance(goal, "goal", Goal)
     q = unit_quaternion(orientation, "orientation")
     if goal.obj.long_axis_cost:
         angle = math.acos(max(-1.0, min(1.0, float(quat_to_matrix(q)[:, 1] @ goal.pose.rotation[:, 1]))))

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .._checks import as_array, positive
+from .._checks import as_array, flag, instance, integer, number, positive
 from ..errors import InvalidInputError
 
 __all__ = ["ObjectSpec", "CUBE", "CUBOID", "get_object"]
@@ -45,6 +45,9 @@ class ObjectSpec:
     half_size: Array = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise InvalidInputError(f"name must be a non-empty string, got {self.name!r}")
+        object.__setattr__(self, "long_axis_cost", flag(self.long_axis_cost, "long_axis_cost"))
         size = as_array(self.size, (3,), "size")
         if np.any(size <= 0):
             raise InvalidInputError(f"size must be > 0 on every axis, got {size.tolist()}")
@@ -114,13 +117,9 @@ class ObjectSpec:
         Returns:
             (points (n, 3), outward normals (n, 3), face indices (n,)).
         """
-        if not isinstance(rng, np.random.Generator):
-            raise InvalidInputError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
-        if int(n) != n or n < 0:
-            raise InvalidInputError(f"n must be a non-negative integer, got {n!r}")
-        n = int(n)
-        if not np.isfinite(margin) or margin < 0:
-            raise InvalidInputError(f"margin must be finite and >= 0, got {margin!r}")
+        instance(rng, "rng", np.random.Generator)
+        n = integer(n, "n")
+        margin = number(margin, "margin [m]")
         axes = np.argmax(np.abs(_FACE_NORMALS), axis=1)
         tangents = [[a for a in range(3) if a != ax] for ax in axes]
         extents = np.array([[self.size[t] - 2 * margin for t in tang] for tang in tangents])

@@ -24,7 +24,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
-from .._checks import as_array
+from .._checks import as_array, as_mask, number
 from ..errors import InvalidInputError, ModelError
 
 __all__ = [
@@ -215,6 +215,7 @@ class TriFinger:
     def within_limits(self, q: ArrayLike, tol: float = _LIMIT_TOL) -> bool:
         """True when every joint of ``q`` (9,) lies within its limits (± ``tol`` rad)."""
         q = self.check_q(q)
+        tol = number(tol, "tol [rad]")
         return bool(np.all(q >= self.lower - tol) and np.all(q <= self.upper + tol))
 
     # ------------------------------------------------------------- kinematics
@@ -299,7 +300,7 @@ class TriFinger:
         finger = self._finger(finger)
         t = as_array(target, (3,), "target")
         s = self._default_seeds[finger] if seed is None else as_array(seed, (3,), "seed")
-        return self.ik_finger_unchecked(finger, t, s, tol)
+        return self.ik_finger_unchecked(finger, t, s, number(tol, "tol [m]"))
 
     def ik(
         self, targets: ArrayLike, seed: ArrayLike | None = None, active: ArrayLike | None = None, tol: float = 1e-6
@@ -315,9 +316,8 @@ class TriFinger:
         """
         T = as_array(targets, (3, 3), "targets")
         q = self.default_q.copy() if seed is None else self.check_q(seed, "seed").copy()
-        act = np.ones(3, bool) if active is None else np.asarray(active, dtype=bool)
-        if act.shape != (3,):
-            raise InvalidInputError(f"active must have shape (3,), got {act.shape}")
+        act = np.ones(3, bool) if active is None else as_mask(active, 3, "active")
+        tol = number(tol, "tol [m]")
         ok, err = True, 0.0
         for k in np.flatnonzero(act):
             r = self.ik_finger_unchecked(int(k), T[k], q[3 * k : 3 * k + 3], tol)
@@ -341,6 +341,7 @@ class TriFinger:
         """
         finger = self._finger(finger)
         targets = as_array(targets, (-1, 3), "targets")
+        tol = number(tol, "tol [m]")
         n = len(targets)
         S: Array
         if seeds is None:
