@@ -29,7 +29,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
-from .._checks import as_array
+from .._checks import as_array, instance, number
 from ..errors import InvalidInputError
 from ..geometry import Pose
 from .capsules import LINKS, Capsule, _link_meshes, fit_capsule, link_meshes
@@ -73,11 +73,9 @@ class CollisionModel:
     """
 
     def __init__(self, robot: TriFinger, obj: ObjectSpec | str = "cube", margin: float = 0.001) -> None:
-        if not np.isfinite(margin) or margin < 0:
-            raise InvalidInputError(f"margin must be finite and >= 0 m, got {margin!r}")
-        self.robot = robot
+        self.margin = number(margin, "margin [m]")
+        self.robot = instance(robot, "robot", TriFinger)
         self.obj: ObjectSpec = get_object(obj)
-        self.margin = float(margin)
         meshes = _link_meshes(robot)
         base = {link: fit_capsule(V) for link, V in meshes.items()}
         self.capsules = {
@@ -189,14 +187,16 @@ class CollisionModel:
     def _normalise_allowed(self, allowed: Iterable[Iterable[str]] | None) -> AllowedPairs:
         if allowed is None:
             return frozenset()
-        if isinstance(allowed, frozenset) and all(isinstance(p, frozenset) for p in allowed):
+        if isinstance(allowed, frozenset) and all(p.__class__ is frozenset and p in self._pair_index for p in allowed):
             return allowed
+        if isinstance(allowed, (str, bytes)) or not isinstance(allowed, Iterable):
+            raise InvalidInputError(f"allowed must be pairs of geometry names, got {allowed!r}")
         out: set[frozenset[str]] = set()
         for pair in allowed:
-            p = frozenset(pair)
-            if p not in self._pair_index:
+            p = frozenset(pair) if isinstance(pair, Iterable) and not isinstance(pair, (str, bytes)) else None
+            if p is None or p not in self._pair_index:
                 raise InvalidInputError(
-                    f"allowed pair {tuple(pair)!r} is not a checked pair; geometry names are {self.names}"
+                    f"allowed pair {pair!r} is not a checked pair; geometry names are {self.names}"
                 )
             out.add(p)
         return frozenset(out)
@@ -216,6 +216,8 @@ class CollisionModel:
         self, q: ArrayLike, object_pose: Pose | None, allowed: Iterable[Iterable[str]] | None
     ) -> tuple[Array, pin.GeometryData]:
         qa = as_array(q, (9,), "q")
+        if object_pose is not None:
+            instance(object_pose, "object_pose", Pose)
         gd = self._gdata.get((allowed, object_pose is not None)) if isinstance(allowed, frozenset) else None
         if gd is None:
             gd = self._geometry_data(self._normalise_allowed(allowed), object_pose is not None)
@@ -237,6 +239,8 @@ class CollisionModel:
         # The body of _update and _compute, inlined: this is the planners' inner loop.
         qa = as_array(q, (9,), "q")
         with_object = object_pose is not None
+        if with_object and object_pose.__class__ is not Pose:
+            instance(object_pose, "object_pose", Pose)
         gd = self._gdata.get((allowed, with_object)) if allowed.__class__ is frozenset else None
         if gd is None:
             gd = self._geometry_data(self._normalise_allowed(allowed), with_object)

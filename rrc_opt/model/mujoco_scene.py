@@ -48,12 +48,13 @@ import math
 import pathlib
 import re
 from dataclasses import dataclass
+from functools import partial
 
 import mujoco  # type: ignore[import-untyped]  # the MuJoCo bindings ship no type information
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .._checks import UNIT_ROUNDING, as_array, number, positive
+from .._checks import UNIT_ROUNDING, as_array, check_fields, number, optional_number, positive
 from ..errors import InvalidInputError, ModelError
 from ..geometry import Pose
 from ..workspace import ARENA_RADIUS
@@ -154,18 +155,21 @@ class SceneOptions:
     tip_rolling_friction: float = TIP_ROLLING_FRICTION
 
     def __post_init__(self) -> None:
-        for name in ("friction", "mass"):
-            if getattr(self, name) is not None:
-                number(getattr(self, name), f"SceneOptions.{name}", strict=True)
-        if self.tip_condim not in (3, 4, 6) or isinstance(self.tip_condim, bool):
-            raise InvalidInputError(f"SceneOptions.tip_condim must be 3, 4 or 6, got {self.tip_condim!r}")
-        for name in ("tip_torsional_friction", "tip_rolling_friction"):
-            number(getattr(self, name), f"SceneOptions.{name}")
+        positive = partial(optional_number, strict=True)
+        check_fields(self, "SceneOptions", friction=positive, mass=positive, tip_condim=_tip_condim,
+                     tip_torsional_friction=number, tip_rolling_friction=number)
 
     def build(self, obj: ObjectSpec | str) -> MujocoScene:
         """:func:`build_scene` of ``obj`` with these options."""
         return build_scene(obj, friction=self.friction, mass=self.mass, tip_condim=self.tip_condim,
                            tip_friction=(self.tip_torsional_friction, self.tip_rolling_friction))
+
+
+def _tip_condim(value: object, name: str) -> int:
+    """The fingertip contacts' dimension: 3, 4 or 6."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value not in (3, 4, 6):
+        raise InvalidInputError(f"{name} must be 3, 4 or 6, got {value!r}")
+    return int(value)
 
 
 def _mesh_files(urdf_text: str, root: pathlib.Path) -> dict[str, pathlib.Path]:
@@ -196,7 +200,7 @@ def build_scene(
 
     Args:
         obj: ``"cube"``, ``"cuboid"`` or an :class:`~rrc_opt.ObjectSpec`.
-        timestep: simulation step [s].
+        timestep: simulation step [s] (> 0).
         joint_damping: viscous damping of each finger joint [N m s / rad], >= 0.
         friction: sliding friction coefficient of the object's contacts
             (default: ``obj.friction``).
@@ -209,13 +213,14 @@ def build_scene(
         the object resting at the arena centre.
     """
     spec_obj = get_object(obj)
-    timestep = positive(timestep, "timestep")
-    joint_damping = float(as_array(joint_damping, (), "joint_damping"))
-    if joint_damping < 0:
-        raise InvalidInputError(f"joint_damping must be >= 0 [N m s/rad], got {joint_damping}")
+    timestep = positive(timestep, "timestep [s]")
+    joint_damping = number(joint_damping, "joint_damping [N m s/rad]")
     mu = spec_obj.friction if friction is None else positive(friction, "friction")
     scale = 1.0 if mass is None else positive(mass, "mass [kg]") / spec_obj.mass
-    SceneOptions(tip_condim=tip_condim)  # checks the contact dimension
+    tip_condim = _tip_condim(tip_condim, "tip_condim")
+    tip = as_array(tip_friction, (2,), "tip_friction")
+    if np.any(tip < 0.0):
+        raise InvalidInputError(f"tip_friction (torsional, rolling) must be >= 0 [m], got {tip.tolist()}")
 
     root = package_dir()
     text = urdf_path().read_text(encoding="utf-8")
@@ -290,7 +295,7 @@ def build_scene(
             for geom in spec.body(body_name).geoms:  # the lower link and the tip (fused into it when compiled)
                 geom.priority = 2
                 geom.condim = tip_condim
-                geom.friction = [mu, float(tip_friction[0]), float(tip_friction[1])]
+                geom.friction = [mu, float(tip[0]), float(tip[1])]
 
     try:
         model = spec.compile()
