@@ -73,7 +73,7 @@ from numpy.typing import ArrayLike, NDArray
 from qpsolvers import Problem, solve_problem
 from scipy.optimize import nnls
 
-from ..errors import InvalidInputError
+from .._checks import number
 from .cones import _primitive_wrenches, _validate_grasp
 
 __all__ = ["is_force_closure", "force_closure_margin"]
@@ -164,27 +164,16 @@ def is_force_closure(
             [m]; k >= 1, pairwise distinct.
         normals: (k, 3) inward normals (normalised here; must be non-zero).
         mu: friction coefficient (> 0).
-        n_edges: pyramid edges per contact (>= 3).
+        n_edges: pyramid edges per contact, 3 to :data:`~rrc_opt.grasp.cones.MAX_EDGES`.
         tol: threshold of the rank ratio and of ``t*`` (>= 0).
 
     Raises:
         InvalidInputError: bad shapes, non-finite values, a zero normal,
-            coincident points, ``mu <= 0``, ``n_edges < 3``, ``tol < 0``.
+            coincident points, ``mu <= 0``, ``n_edges`` outside [3, 64], ``tol < 0``.
     """
     p, n, mu, m, s = _validate_grasp(points, normals, mu, n_edges, None)
-    t = _tol(tol)
+    t = number(tol, "tol")
     return _closure_test(_primitive_wrenches(p, n, mu, m, s), t).closed
-
-
-def _tol(tol: float | str) -> float:
-    """``tol`` as a float; InvalidInputError unless finite and >= 0."""
-    try:
-        t = float(tol)
-    except (TypeError, ValueError) as exc:
-        raise InvalidInputError(f"tol must be a number >= 0, got {tol!r}") from exc
-    if not math.isfinite(t) or t < 0.0:
-        raise InvalidInputError(f"tol must be finite and >= 0, got {tol!r}")
-    return t
 
 
 def force_closure_margin(
@@ -205,7 +194,7 @@ def force_closure_margin(
         points: (k, 3) contact points relative to the object centre [m]; distinct.
         normals: (k, 3) inward normals (normalised here; non-zero).
         mu: friction coefficient (> 0).
-        n_edges: pyramid edges per contact (>= 3).
+        n_edges: pyramid edges per contact, 3 to :data:`~rrc_opt.grasp.cones.MAX_EDGES`.
         scale: torque scale [m] (> 0). Default: the largest ``||p_i||`` (1 m if
             all points are at the centre). Pass one fixed value, e.g.
             ``max(ObjectSpec.half_size)``, to compare grasps of one object.

@@ -37,10 +37,10 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .._checks import as_array, positive
+from .._checks import as_array, integer, positive
 from ..errors import InvalidInputError
 
-__all__ = ["friction_cone_edges", "grasp_matrix", "primitive_wrenches"]
+__all__ = ["friction_cone_edges", "grasp_matrix", "primitive_wrenches", "MAX_EDGES"]
 
 Array = NDArray[np.float64]
 Rows = NDArray[np.intp]
@@ -56,11 +56,13 @@ _EYE3 = np.eye(3)
 # ---------------------------------------------------------------------------
 
 
+MAX_EDGES = 64
+"""Most pyramid edges per contact (the planner uses 4; beyond a few dozen the pyramid is the cone)."""
+
+
 def _n_edges(n_edges: object) -> int:
-    """``n_edges`` as an int; InvalidInputError unless an integer >= 3."""
-    if isinstance(n_edges, bool) or not isinstance(n_edges, (int, np.integer)) or n_edges < 3:
-        raise InvalidInputError(f"n_edges must be an integer >= 3, got {n_edges!r}")
-    return int(n_edges)
+    """``n_edges`` as an int; InvalidInputError unless an integer in [3, :data:`MAX_EDGES`]."""
+    return integer(n_edges, "n_edges", low=3, high=MAX_EDGES)
 
 
 def _points(points: ArrayLike, name: str = "points") -> Array:
@@ -272,7 +274,7 @@ def primitive_wrenches(
         points: (k, 3) contact points relative to the object centre [m].
         normals: (k, 3) inward normals (normalised here).
         mu: friction coefficient (> 0).
-        n_edges: pyramid edges per contact (>= 3).
+        n_edges: pyramid edges per contact, 3 to :data:`MAX_EDGES`.
         scale: torque scale [m]; default the largest ``||p_i||`` (1 m if all are 0).
 
     Returns:

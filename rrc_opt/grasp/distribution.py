@@ -39,8 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .._checks import as_array, positive
-from ..errors import InvalidInputError
+from .._checks import as_array, as_mask, flag, integer, number, optional_number, positive
 from .cones import Rows, _check_distinct, _default_scale, _frames, _grasp_matrix, _n_edges, _normalise
 from .force_qp import ForceQP, ForceStatus, Mode, Settings
 
@@ -151,23 +150,16 @@ class WrenchDistributor:
         warm_start: bool = True,
         tol: float = 1e-7,
     ):
-        if isinstance(n_contacts, bool) or not isinstance(n_contacts, (int, np.integer)) or n_contacts < 1:
-            raise InvalidInputError(f"n_contacts must be an integer >= 1, got {n_contacts!r}")
-        if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 1:
-            raise InvalidInputError(f"max_iter must be an integer >= 1, got {max_iter!r}")
-        f_min = float(min_normal_force) if isinstance(min_normal_force, (int, float, np.floating, np.integer)) else None
-        if f_min is None or not math.isfinite(f_min) or f_min < 0.0:
-            raise InvalidInputError(f"min_normal_force must be finite and >= 0 [N], got {min_normal_force!r}")
-        self.n_contacts = int(n_contacts)
+        self.n_contacts = integer(n_contacts, "n_contacts", low=1)
         self.mu = positive(mu, "mu")
         self.n_edges = _n_edges(n_edges)
-        self.min_normal_force = f_min
-        self.length_scale = None if length_scale is None else positive(length_scale, "length_scale")
-        self.warm_start = bool(warm_start)
+        self.min_normal_force = number(min_normal_force, "min_normal_force [N]")
+        self.length_scale = optional_number(length_scale, "length_scale [m]", strict=True)
+        self.warm_start = flag(warm_start, "warm_start")
         self.tol = positive(tol, "tol")
         self._settings: Settings = {
             "eps_abs": positive(eps_abs, "eps_abs"),
-            "max_iter": int(max_iter),
+            "max_iter": integer(max_iter, "max_iter", low=1),
             "max_iter_in": 100,
         }
         self._qps: dict[int, ForceQP] = {}
@@ -230,10 +222,8 @@ class WrenchDistributor:
             rows = None
             pa, na = p, n_all
         else:
-            mask = np.asarray(active)
-            if mask.shape != (k,) or mask.dtype.kind not in "bui":
-                raise InvalidInputError(f"active must be a ({k},) boolean mask, got {active!r}")
-            rows = np.flatnonzero(mask.astype(bool))
+            mask = as_mask(active, k, "active")
+            rows = np.flatnonzero(mask)
             pa, na = p[rows], n_all[rows]
         ka = pa.shape[0]
         fqp = self._qps.get(ka)
