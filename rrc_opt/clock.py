@@ -19,8 +19,9 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, fields
-from typing import Literal, Protocol
+from typing import Literal, Protocol, runtime_checkable
 
+from ._checks import check_fields, number
 from .errors import InvalidInputError
 
 __all__ = ["Clock", "ClockKind", "WorkCosts", "WORK_COSTS", "WorkClock", "WallClock", "make_clock", "Work"]
@@ -67,10 +68,7 @@ class WorkCosts:
     plan: float = 29.5e-3
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not v >= 0.0 or v == float("inf"):
-                raise InvalidInputError(f"WorkCosts.{f.name} must be a finite number >= 0 s, got {v!r}")
+        check_fields(self, "WorkCosts", **dict.fromkeys((f.name for f in fields(self)), number))
 
 
 WORK_COSTS = WorkCosts()
@@ -82,6 +80,7 @@ per ``plan``; the hold-force distributions in the candidates' cost; the nearest-
 steps."""
 
 
+@runtime_checkable
 class Clock(Protocol):
     """What the planner needs of a clock."""
 

@@ -30,11 +30,12 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field
+from functools import partial
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .._checks import as_array, number
+from .._checks import as_array, check_fields, flag, instance, number, optional_number
 from ..errors import InvalidInputError
 from ..geometry import Pose, rotation_error
 from ..grasp.distribution import WrenchDistributor
@@ -72,8 +73,7 @@ class ObjectReference:
     acceleration: Array = field(default_factory=lambda: np.zeros(3))
 
     def __post_init__(self) -> None:
-        if not isinstance(self.pose, Pose):
-            raise InvalidInputError(f"ObjectReference.pose must be a Pose, got {type(self.pose).__name__}")
+        instance(self.pose, "ObjectReference.pose", Pose)
         object.__setattr__(self, "velocity", as_array(self.velocity, (6,), "ObjectReference.velocity"))
         object.__setattr__(self, "acceleration", as_array(self.acceleration, (3,), "ObjectReference.acceleration"))
 
@@ -110,12 +110,9 @@ class ControlOptions:
     force_control: bool = True
 
     def __post_init__(self) -> None:
-        if not isinstance(self.force_control, bool):
-            raise InvalidInputError(f"ControlOptions.force_control must be a bool, got {self.force_control!r}")
-        for name in ("kp", "kd", "min_normal_force", "max_tip_force", "kp_pos", "kd_pos", "kp_rot", "kd_rot"):
-            number(getattr(self, name), f"ControlOptions.{name}")
-        if self.friction is not None:
-            number(self.friction, "ControlOptions.friction", strict=True)
+        check_fields(self, "ControlOptions", force_control=flag, friction=partial(optional_number, strict=True),
+                     **dict.fromkeys(("kp", "kd", "min_normal_force", "max_tip_force", "kp_pos", "kd_pos", "kp_rot",
+                                      "kd_rot"), number))
 
 
 class GraspController:

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import partial
 
 import numpy as np
 
-from .._checks import number
+from .._checks import check_fields, choice, flag, instance, integer, number, optional_number
 from ..errors import InvalidInputError
 from ..model.mujoco_scene import SceneOptions
 from ..model.objects import get_object
@@ -15,12 +16,15 @@ from ..planning import PlanOptions
 from ..traj.timing import TimingOptions
 from .controller import ControlOptions
 
-__all__ = ["EpisodeOptions", "FREE_MOTION"]
+__all__ = ["EpisodeOptions", "FREE_MOTION", "MAX_CONTROL_PERIOD"]
 
 
 def _for_object(value: bool | tuple[str, ...], obj: str) -> bool:
     """A per-object switch: True or False for every object, or the names it is on for."""
     return value if isinstance(value, bool) else obj in value
+
+MAX_CONTROL_PERIOD = 1.0
+"""Longest :attr:`EpisodeOptions.control_period` [s]."""
 
 FREE_MOTION = TimingOptions(profile="smooth", velocity_limit=10.0, acceleration_limit=200.0, torque_margin=0.05)
 """Limits of the fingers' moves without the object: the robot's joint speed limit, and the torque limit less
@@ -76,11 +80,11 @@ class EpisodeOptions:
             README's figures).
         carry_height: a goal on the floor (level 1, and move-to-centre) is planned this much [m] higher; the
             object is then lowered onto the floor and released (0: plan along the floor).
-        control_period: period [s] of the controller (a multiple of the simulation step, rounded to the
-            nearest; at least one step): the inverse dynamics, the fingertip forces and the joint set point
-            are computed once per period, while the joint PD law runs in the simulation at every step, its set
-            point moving on at the reference's velocity in between. One simulation step reproduces a
-            controller that computes everything every step.
+        control_period: period [s] of the controller, at most :data:`MAX_CONTROL_PERIOD` (a multiple of the
+            simulation step, rounded to the nearest; at least one step): the inverse dynamics, the fingertip
+            forces and the joint set point are computed once per period, while the joint PD law runs in the
+            simulation at every step, its set point moving on at the reference's velocity in between. One
+            simulation step reproduces a controller that computes everything every step.
         scene: :class:`~rrc_opt.model.mujoco_scene.SceneOptions`: the simulated world (friction, mass,
             fingertip contacts) of the scene :func:`plan_and_execute` builds (a scene passed to it is used
             as it is); the planner and the controller keep the object's nominal values.
@@ -129,39 +133,34 @@ class EpisodeOptions:
         return self.motion_timing if _for_object(self.timed_moves, obj) else None
 
     def __post_init__(self) -> None:
-        if not isinstance(self.plan, PlanOptions):
-            raise InvalidInputError(f"plan must be PlanOptions, got {type(self.plan).__name__}")
-        if not isinstance(self.scene, SceneOptions):
-            raise InvalidInputError(f"scene must be SceneOptions, got {type(self.scene).__name__}")
-        if not isinstance(self.control, ControlOptions):
-            raise InvalidInputError(f"control must be ControlOptions, got {type(self.control).__name__}")
-        for name in ("duration", "approach_time", "grasp_ramp", "drop_distance", "settle_time", "control_period"):
-            number(getattr(self, name), f"EpisodeOptions.{name}", strict=True)
-        if self.motion_timing is not None and not isinstance(self.motion_timing, TimingOptions):
-            raise InvalidInputError(
-                f"motion_timing must be TimingOptions or None, got {type(self.motion_timing).__name__}")
-        for name in ("approach_clearance", "approach_lift", "tip_period", "carry_height", "tip_max_rotation",
-                     "contact_settle",
-                     "direct_tolerance"):
-            number(getattr(self, name), f"EpisodeOptions.{name}")
-        for name in ("centre_radius", "align_tolerance"):
-            if getattr(self, name) is not None:
-                number(getattr(self, name), f"EpisodeOptions.{name}")
-        for name in ("tip_gain", "tip_rotation_gain"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not 0.0 <= v <= 1.0:
-                raise InvalidInputError(f"EpisodeOptions.{name} must lie in [0, 1], got {v!r}")
-        for name, low in (("max_plans", 1), ("max_preliminary", 0)):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
-                raise InvalidInputError(f"EpisodeOptions.{name} must be an integer >= {low}, got {v!r}")
-        for name in ("direct_first", "timed_moves"):
-            d = getattr(self, name)
-            if not isinstance(d, bool) and not (isinstance(d, tuple) and all(isinstance(n, str) for n in d)):
-                raise InvalidInputError(f"EpisodeOptions.{name} must be a bool or a tuple of object names, got {d!r}")
-            for obj in d if isinstance(d, tuple) else ():
-                get_object(obj)  # an unknown name raises, naming the known ones
-        if self.platform not in PLATFORMS:
-            raise InvalidInputError(f"EpisodeOptions.platform must be one of {PLATFORMS}, got {self.platform!r}")
+        positive = partial(number, strict=True)
+        fraction = partial(number, high=1.0)
+        check_fields(
+            self, "EpisodeOptions", plan=partial(instance, cls=PlanOptions), scene=partial(instance, cls=SceneOptions),
+            control=partial(instance, cls=ControlOptions),
+            motion_timing=partial(instance, cls=TimingOptions, allow_none=True),
+            control_period=partial(number, strict=True, high=MAX_CONTROL_PERIOD),
+            **dict.fromkeys(("duration", "approach_time", "grasp_ramp", "drop_distance", "settle_time"), positive),
+            **dict.fromkeys(("approach_clearance", "approach_lift", "tip_period", "carry_height", "tip_max_rotation",
+                             "contact_settle", "direct_tolerance"), number),
+            centre_radius=optional_number, align_tolerance=optional_number, tip_gain=fraction,
+            tip_rotation_gain=fraction, max_plans=partial(integer, low=1), max_preliminary=integer,
+            count_planning_time=flag, direct_first=_object_switch, timed_moves=_object_switch,
+            platform=partial(choice, choices=PLATFORMS),
+        )
         if self.stop_at is not None and not isinstance(self.stop_at, str):
             raise InvalidInputError(f"EpisodeOptions.stop_at must be a string or None, got {self.stop_at!r}")
+
+
+def _object_switch(value: object, name: str) -> bool | tuple[str, ...]:
+    """A per-object switch (see :func:`_for_object`): a bool, or a tuple of object names."""
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if not (isinstance(value, tuple) and all(isinstance(n, str) for n in value)):
+        raise InvalidInputError(f"{name} must be a bool or a tuple of object names, got {value!r}")
+    for obj in value:
+        try:
+            get_object(obj)
+        except InvalidInputError as exc:  # an unknown name: the message names the known ones
+            raise InvalidInputError(f"{name}: {exc}") from None
+    return value

@@ -33,13 +33,14 @@ import logging
 import math
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
-from .._checks import as_rng
+from .._checks import as_rng, check_fields, flag, integer, number, optional_number
 from ..clock import Clock, WallClock
 from ..errors import InvalidInputError
 from ..geometry import Pose
@@ -52,7 +53,7 @@ from .contact_sets import ContactSet, axis_contacts, heuristic_contacts, pinch_h
 from .distribution import WrenchDistributor
 from .grasp import MAX_PINCH_SPIN, Grasp, pinch_turn_ok
 
-__all__ = ["GraspSampler", "GraspOptions", "heuristic_contacts", "axis_contacts", "pinch_holds"]
+__all__ = ["GraspSampler", "GraspOptions", "MAX_CONTACT_SETS", "heuristic_contacts", "axis_contacts", "pinch_holds"]
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
@@ -64,6 +65,9 @@ Candidate = tuple[float, int, tuple[int, ...], tuple[bool, ...], Array]
 """(score, contact set index, contact held by each finger, active fingers, joint configuration (9,))."""
 
 _PERMS = list(itertools.permutations(range(3)))
+MAX_CONTACT_SETS = 10_000
+"""Largest :attr:`GraspOptions.n_random` and :attr:`GraspOptions.n_pool` (each batch holds arrays of the IK
+of every contact for every finger)."""
 _G = 9.81
 """Gravitational acceleration [m/s^2]."""
 
@@ -73,7 +77,7 @@ class GraspOptions:
     """Options of :class:`GraspSampler` (validated when built).
 
     Attributes:
-        n_random: random contact sets per batch.
+        n_random: random contact sets per batch, 0 to :data:`MAX_CONTACT_SETS`.
         edge_margin: distance [m] of random contacts from the face edges; None
             picks 0.3 x the smallest face half-width, at most 8 mm.
         use_heuristics: yield the predefined contact sets first.
@@ -102,7 +106,8 @@ class GraspOptions:
         budget: default time budget [s] of one :meth:`GraspSampler.sample` call.
         max_batches: random batches per call at most.
         n_pool: contact points (and as many antipodes) in the pool of contacts each finger reaches at
-            every pose (see :meth:`GraspSampler.sample`); 0 switches that source off.
+            every pose (see :meth:`GraspSampler.sample`), at most :data:`MAX_CONTACT_SETS`; 0 switches that
+            source off.
     """
 
     n_random: int = 24
@@ -121,32 +126,13 @@ class GraspOptions:
     n_pool: int = 128
 
     def __post_init__(self) -> None:
-        for name in ("n_random", "n_pool"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or int(v) != v or v < 0:
-                raise InvalidInputError(f"{name} must be an integer >= 0, got {v!r}")
-        for name in ("edge_margin", "pinch_offset"):
-            v = getattr(self, name)
-            if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise InvalidInputError(f"{name} must be None or finite and >= 0 m, got {v!r}")
-        cap = self.max_hold_force
-        if cap is not None and (
-            isinstance(cap, bool) or not isinstance(cap, (int, float)) or not (math.isfinite(cap) and cap > 0)
-        ):
-            raise InvalidInputError(f"max_hold_force must be None or finite and > 0 N, got {self.max_hold_force!r}")
-        cap = self.max_hold_torque
-        if cap is not None and (
-            isinstance(cap, bool) or not isinstance(cap, (int, float)) or not (math.isfinite(cap) and cap > 0)
-        ):
-            raise InvalidInputError(f"max_hold_torque must be None or finite and > 0 N m, got {cap!r}")
-        for name in ("partial_penalty", "floor_tolerance", "hold_normal_force"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0):
-                raise InvalidInputError(f"{name} must be finite and >= 0, got {v!r}")
-        if not (math.isfinite(self.budget) and self.budget > 0):
-            raise InvalidInputError(f"budget must be finite and > 0 s, got {self.budget!r}")
-        if int(self.max_batches) != self.max_batches or self.max_batches < 0:
-            raise InvalidInputError(f"max_batches must be an integer >= 0, got {self.max_batches!r}")
+        length, cap = partial(optional_number, low=0.0), partial(optional_number, strict=True)
+        check_fields(self, "GraspOptions", n_random=partial(integer, high=MAX_CONTACT_SETS),
+                     n_pool=partial(integer, high=MAX_CONTACT_SETS), max_batches=integer,
+                     edge_margin=length, pinch_offset=length, max_hold_force=cap, max_hold_torque=cap,
+                     partial_penalty=number, floor_tolerance=number, hold_normal_force=number,
+                     budget=partial(number, strict=True), use_heuristics=flag, allow_partial=flag,
+                     require_force_closure=flag)
 
 
 class GraspSampler:

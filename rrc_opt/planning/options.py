@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Literal, get_args
 
-import numpy as np
-
+from .._checks import check_fields, choice, flag, instance, integer, number
 from ..clock import ClockKind
 from ..errors import InvalidInputError
 from ..grasp.sampler import GraspOptions
@@ -23,14 +22,6 @@ RegraspMode = Literal["auto", "never", "always"]
 """When a regrasp is planned (see :attr:`PlanOptions.regrasp`)."""
 MODES: tuple[Mode, ...] = get_args(Mode)
 REGRASP: tuple[RegraspMode, ...] = get_args(RegraspMode)
-
-
-def _is_number(v: object) -> bool:
-    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool) and math.isfinite(float(v))
-
-
-def _is_integer(v: object, low: int) -> bool:
-    return isinstance(v, (int, np.integer)) and not isinstance(v, bool) and int(v) >= low
 
 
 @dataclass(frozen=True)
@@ -90,40 +81,25 @@ class PlanOptions:
     clock: ClockKind = "work"
 
     def __post_init__(self) -> None:
-        if self.clock not in ("work", "wall"):
-            raise InvalidInputError(f"clock must be 'work' or 'wall', got {self.clock!r}")
-        if self.mode not in MODES:
-            raise InvalidInputError(f"mode must be one of {MODES}, got {self.mode!r}")
-        if not isinstance(self.optimize, OptOptions):
-            raise InvalidInputError(f"optimize must be OptOptions, got {type(self.optimize).__name__}")
-        if self.timing is not None and not isinstance(self.timing, TimingOptions):
-            raise InvalidInputError(f"timing must be TimingOptions or None, got {type(self.timing).__name__}")
-        if not (_is_number(self.budget) and self.budget > 0):
-            raise InvalidInputError(f"budget must be a finite number > 0 s, got {self.budget!r}")
-        if not (_is_number(self.grasp_share) and 0.0 < self.grasp_share <= 1.0):
-            raise InvalidInputError(f"grasp_share must lie in (0, 1], got {self.grasp_share!r}")
-        if not _is_integer(self.max_attempts, 1):
-            raise InvalidInputError(f"max_attempts must be an integer >= 1, got {self.max_attempts!r}")
-        if not _is_integer(self.seed, 0):
-            raise InvalidInputError(f"seed must be an integer >= 0, got {self.seed!r}")
-        if not (_is_number(self.tolerance_min) and _is_number(self.tolerance_max)
-                and 0 < self.tolerance_min <= self.tolerance_max):
-            raise InvalidInputError(
-                f"need 0 < tolerance_min <= tolerance_max, got {self.tolerance_min!r}, {self.tolerance_max!r}"
-            )
-        if not isinstance(self.rrt, RRTOptions) or not isinstance(self.grasp, GraspOptions):
-            raise InvalidInputError("rrt must be RRTOptions and grasp GraspOptions")
-        if not (_is_number(self.regrasp_after) and 0.0 < self.regrasp_after <= 1.0):
-            raise InvalidInputError(f"regrasp_after must lie in (0, 1], got {self.regrasp_after!r}")
-        if self.regrasp not in REGRASP:
-            raise InvalidInputError(f"regrasp must be one of {REGRASP}, got {self.regrasp!r}")
+        check_fields(
+            self, "PlanOptions",
+            clock=partial(choice, choices=("work", "wall")), mode=partial(choice, choices=MODES),
+            regrasp=partial(choice, choices=REGRASP),
+            rrt=partial(instance, cls=RRTOptions), grasp=partial(instance, cls=GraspOptions),
+            optimize=partial(instance, cls=OptOptions), timing=partial(instance, cls=TimingOptions, allow_none=True),
+            budget=partial(number, strict=True), grasp_share=partial(number, strict=True, high=1.0),
+            regrasp_after=partial(number, strict=True, high=1.0), via_lift=partial(number, high=0.05),
+            max_attempts=partial(integer, low=1), seed=integer, time_raw=flag,
+            tolerance_min=partial(number, strict=True), tolerance_max=partial(number, strict=True),
+        )
+        if self.tolerance_min > self.tolerance_max:
+            raise InvalidInputError(f"PlanOptions.tolerance_min must be <= tolerance_max, got {self.tolerance_min!r}"
+                                    f" > {self.tolerance_max!r}")
         fr = self.via_fractions
-        if not (isinstance(fr, tuple) and all(_is_number(f) and 0.0 < f <= 1.0 for f in fr)):
-            raise InvalidInputError(f"via_fractions must be a tuple of numbers in (0, 1], got {fr!r}")
-        if not (_is_number(self.via_lift) and 0.0 <= self.via_lift <= 0.05):
-            raise InvalidInputError(f"via_lift must lie in [0, 0.05] m, got {self.via_lift!r}")
-        if not isinstance(self.time_raw, bool):
-            raise InvalidInputError(f"time_raw must be a bool, got {self.time_raw!r}")
+        if not isinstance(fr, tuple):
+            raise InvalidInputError(f"PlanOptions.via_fractions must be a tuple of numbers in (0, 1], got {fr!r}")
+        object.__setattr__(self, "via_fractions", tuple(
+            number(f, f"PlanOptions.via_fractions[{i}]", strict=True, high=1.0) for i, f in enumerate(fr)))
 
     def tolerance(self, attempt: int) -> float:
         """Goal-region size [RRC cost] of attempt ``attempt`` (0-based)."""

@@ -38,6 +38,7 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import partial
 from typing import Literal
 
 import casadi as ca
@@ -45,6 +46,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .. import geometry
+from .._checks import check_fields, integer, number
 from ..errors import InvalidInputError
 from ..geometry import quat_to_matrix
 from ..model.collision import CollisionModel
@@ -52,7 +54,8 @@ from ..model.trifinger import TriFinger
 from ..workspace import ARENA_RADIUS, MAX_HEIGHT
 from .symbolic import fingertip_function, points_function, rotation_expr
 
-__all__ = ["OptOptions", "OptResult", "TrajectoryOptimizer", "GoalKind", "GOAL_KINDS", "resample"]
+__all__ = ["OptOptions", "OptResult", "TrajectoryOptimizer", "GoalKind", "GOAL_KINDS", "MAX_KNOTS",
+           "MAX_CLEARANCE_POINTS", "resample"]
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
@@ -65,6 +68,10 @@ GOAL_KINDS: tuple[GoalKind, ...] = ("position", "orientation", "long_axis")
 """End constraints: position only (levels 1-3), full orientation (cube level 4), long axis (cuboid level 4)."""
 _IpoptOption = bool | int | float | str
 
+MAX_KNOTS = 512
+"""Largest number of knots of an optimisation problem (:attr:`OptOptions.max_knots`)."""
+MAX_CLEARANCE_POINTS = 100
+"""Largest :attr:`OptOptions.clearance_points`."""
 WALL_SAFETY = 30.0
 """IPOPT's wall-time limit in units of ``OptOptions.max_time`` when the planner runs on the work clock."""
 
@@ -75,7 +82,8 @@ class OptOptions:
 
     Attributes:
         knot_spacing: target pose distance between knots (:func:`rrc_opt.geometry.distance` units).
-        min_knots, max_knots: bounds on the number of knots.
+        min_knots, max_knots: bounds on the number of knots, 3 <= min_knots <= max_knots <= :data:`MAX_KNOTS`
+            (a problem is built per number of knots, in about a second for the default 64).
         trust_region: largest joint deviation from the initial guess [rad].
         max_joint_step: largest joint change between consecutive knots [rad].
         w_length, w_goal: cost weights (see the module docstring).
@@ -86,7 +94,8 @@ class OptOptions:
             :data:`WALL_SAFETY` x ``max_time``, which a healthy run never reaches), so that runs do not
             depend on the machine's load.
         clearance: margin [m] kept by the lower links beyond their capsules.
-        clearance_points: points per lower link for the clearance constraints (0: none).
+        clearance_points: points per lower link for the clearance constraints (0: none; at most
+            :data:`MAX_CLEARANCE_POINTS`).
         floor_clearance: height [m] the object's lowest corner keeps above the floor at the inner knots,
             ramped linearly from 0 over the first and the last ``floor_ramp`` knots (the path starts, and
             may end, on the floor): an object dragged over the floor meets friction the grasp must overcome.
@@ -108,19 +117,16 @@ class OptOptions:
     floor_ramp: int = 3
 
     def __post_init__(self) -> None:
-        for name in ("knot_spacing", "trust_region", "max_joint_step", "max_time"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise InvalidInputError(f"{name} must be finite and > 0, got {v!r}")
-        for name in ("w_length", "w_goal", "floor_clearance"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise InvalidInputError(f"{name} must be finite and >= 0, got {v!r}")
-        if isinstance(self.floor_ramp, bool) or int(self.floor_ramp) != self.floor_ramp or self.floor_ramp < 1:
-            raise InvalidInputError(f"floor_ramp must be an integer >= 1, got {self.floor_ramp!r}")
-        if not (3 <= self.min_knots <= self.max_knots) or int(self.max_iter) != self.max_iter or self.max_iter < 1:
-            raise InvalidInputError(f"need 3 <= min_knots <= max_knots and max_iter >= 1, got {self.min_knots}, "
-                                    f"{self.max_knots}, {self.max_iter}")
+        positive = partial(number, strict=True)
+        check_fields(self, "OptOptions", knot_spacing=positive, trust_region=positive, max_joint_step=positive,
+                     max_time=positive, w_length=number, w_goal=number, floor_clearance=number, clearance=number,
+                     min_knots=partial(integer, low=3, high=MAX_KNOTS), max_knots=partial(integer, low=3,
+                                                                                          high=MAX_KNOTS),
+                     max_iter=partial(integer, low=1), floor_ramp=partial(integer, low=1),
+                     clearance_points=partial(integer, high=MAX_CLEARANCE_POINTS))
+        if self.min_knots > self.max_knots:
+            raise InvalidInputError(f"OptOptions.min_knots must be <= max_knots, got {self.min_knots} > "
+                                    f"{self.max_knots}")
 
 
 @dataclass

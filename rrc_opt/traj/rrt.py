@@ -19,17 +19,18 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
 from .. import geometry
+from .._checks import check_fields, choice, integer, number
 from ..clock import Clock, WallClock
-from ..errors import InvalidInputError
 
 __all__ = ["RRTOptions", "RRTResult", "PoseChecker", "plan_rrt", "shortcut", "PlannerName", "PLANNERS",
-           "Realise", "MotionCheck", "Path"]
+           "MAX_NODES", "Realise", "MotionCheck", "Path"]
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
@@ -40,6 +41,8 @@ PlannerName = Literal["rrt", "rrt_connect", "birrt"]
 """Search variant of :class:`RRTOptions` (see the module docstring)."""
 PLANNERS: tuple[PlannerName, ...] = ("rrt", "rrt_connect", "birrt")
 """Every search variant."""
+MAX_NODES = 1_000_000
+"""Largest :attr:`RRTOptions.max_nodes` (a search of that many nodes takes minutes of pose checks)."""
 Realise = Callable[[Array, Array, Array], Array | None]
 """``realise(position (3,) [m], quaternion (4,), seed joints (9,) [rad]) -> joints (9,) or None``."""
 MotionCheck = Callable[[Array, Array], bool]
@@ -59,9 +62,10 @@ class RRTOptions:
         goal_bias: probability of steering towards the goal.
         edge_resolution: largest pose distance between checked poses on an edge.
         max_joint_step: largest joint change between consecutive checked poses [rad].
-        max_nodes: tree size limit (>= 1; for ``"birrt"`` both trees together).
+        max_nodes: tree size limit, 1 to :data:`MAX_NODES` (for ``"birrt"`` both trees together; the trees'
+            arrays are allocated for this many nodes).
         budget: time limit of one search [s] on the checker's clock (:mod:`rrc_opt.clock`).
-        n_shortcuts: random shortcut attempts after a path is found (>= 0).
+        n_shortcuts: random shortcut attempts after a path is found (>= 0; they stop at the planner's deadline).
 
     Raises:
         InvalidInputError: a value outside its range (named in the message).
@@ -78,20 +82,11 @@ class RRTOptions:
     n_shortcuts: int = 20
 
     def __post_init__(self) -> None:
-        if self.planner not in PLANNERS:
-            raise InvalidInputError(f"planner must be one of {PLANNERS}, got {self.planner!r}")
-        for name in ("step_position", "step_rotation", "edge_resolution", "max_joint_step", "budget"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise InvalidInputError(f"{name} must be finite and > 0, got {v!r}")
-        b = self.goal_bias
-        if isinstance(b, bool) or not isinstance(b, (int, float)) or not 0.0 <= b <= 1.0:
-            raise InvalidInputError(f"goal_bias must lie in [0, 1], got {b!r}")
-        for name in ("max_nodes", "n_shortcuts"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < (1 if name == "max_nodes" else 0):
-                raise InvalidInputError(f"{name} must be an integer >= {1 if name == 'max_nodes' else 0}, got {v!r}")
-            object.__setattr__(self, name, int(v))
+        positive = partial(number, strict=True)
+        check_fields(self, "RRTOptions", planner=partial(choice, choices=PLANNERS), step_position=positive,
+                     step_rotation=positive, edge_resolution=positive, max_joint_step=positive, budget=positive,
+                     goal_bias=partial(number, high=1.0), max_nodes=partial(integer, low=1, high=MAX_NODES),
+                     n_shortcuts=integer)
 
 
 class PoseChecker:

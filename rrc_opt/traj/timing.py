@@ -34,13 +34,14 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Literal, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.interpolate import CubicSpline
 
-from .._checks import as_array
+from .._checks import as_array, check_fields, choice, flag, integer, number, optional_number
 from ..errors import InvalidInputError
 from ..model.trifinger import TORQUE_LIMIT, VELOCITY_LIMIT
 from .smooth import smooth_duration
@@ -57,6 +58,7 @@ __all__ = [
     "time_parametrize",
     "fixed_rate_duration",
     "PROFILES",
+    "MAX_GRID_POINTS",
     "DUPLICATE_TOLERANCE",
     "JOINT_LIMIT_TOLERANCE",
     "WrenchLimits",
@@ -78,6 +80,8 @@ JOINT_LIMIT_TOLERANCE = 1e-3
 """Largest excursion [rad] of the joint spline beyond the joint limits accepted as ok."""
 PROFILES: tuple[Profile, ...] = ("time_optimal", "smooth")
 """Time-scaling laws of :class:`TimingOptions`."""
+MAX_GRID_POINTS = 10_000
+"""Largest :attr:`TimingOptions.grid_points` (TOPPRA takes about 15 ms for 500)."""
 _STATIC_TORQUE_ALLOWANCE = 0.005
 """Torque [N m] above the largest static torque of a path granted where gravity alone exceeds the bound."""
 _SPLINE_CHECK_SAMPLES = 16
@@ -113,7 +117,7 @@ class TimingOptions:
             constraint is ``|tau| <= 0.396 - torque_margin`` (see :meth:`torque_bound`).
         object_acceleration_limit: bound on each axis of the object's linear
             acceleration [m/s^2], so the grasp holds.
-        grid_points: about how many TOPPRA grid points along the path (>= 2);
+        grid_points: about how many TOPPRA grid points along the path, 2 to :data:`MAX_GRID_POINTS`;
             every waypoint is one, so a path with more waypoints gets more.
         use_torque: whether to add the joint-torque constraint.
         grasp_force: when set, the least normal force [N] each active fingertip squeezes the object with
@@ -147,40 +151,17 @@ class TimingOptions:
     wrench_margin: float = 0.0
 
     def __post_init__(self) -> None:
-        gf = self.grasp_force
-        if gf is not None and (isinstance(gf, bool) or not isinstance(gf, (int, float)) or not math.isfinite(gf)
-                               or gf < 0):
-            raise InvalidInputError(f"TimingOptions.grasp_force must be None or finite and >= 0 N, got {gf!r}")
-        cap = self.wrench_force_cap
-        if cap is not None and (isinstance(cap, bool) or not isinstance(cap, (int, float)) or not math.isfinite(cap)
-                                or cap <= 0):
-            raise InvalidInputError(f"TimingOptions.wrench_force_cap must be None or finite and > 0 N, got {cap!r}")
-        wm = self.wrench_margin
-        if isinstance(wm, bool) or not isinstance(wm, (int, float)) or not math.isfinite(wm) or wm < 0:
-            raise InvalidInputError(f"TimingOptions.wrench_margin must be finite and >= 0 N, got {wm!r}")
-        for name in ("velocity_limit", "acceleration_limit", "torque_margin", "object_acceleration_limit"):
-            v = getattr(self, name)
-            if (isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating))
-                    or not math.isfinite(v) or v <= 0):
-                raise InvalidInputError(f"TimingOptions.{name} must be finite and > 0, got {v!r}")
-            object.__setattr__(self, name, float(v))
-        vmax = float(VELOCITY_LIMIT.min())
-        if self.velocity_limit > vmax:
-            raise InvalidInputError(f"TimingOptions.velocity_limit must be <= {vmax} rad/s (the robot's limit), "
-                                    f"got {self.velocity_limit!r}")
+        positive = partial(number, strict=True)
+        check_fields(self, "TimingOptions", grasp_force=optional_number,
+                     wrench_force_cap=partial(optional_number, strict=True), wrench_margin=number,
+                     velocity_limit=partial(number, strict=True, high=float(VELOCITY_LIMIT.min())),
+                     acceleration_limit=positive, torque_margin=positive, object_acceleration_limit=positive,
+                     grid_points=partial(integer, low=2, high=MAX_GRID_POINTS), use_torque=flag,
+                     profile=partial(choice, choices=PROFILES))
         tmax = float(TORQUE_LIMIT.min())
         if self.torque_margin >= tmax:
             raise InvalidInputError(f"TimingOptions.torque_margin must be in (0, {tmax}) N m, "
                                     f"got {self.torque_margin!r}")
-        g = self.grid_points
-        if isinstance(g, bool) or not isinstance(g, (int, np.integer)) or g < 2:
-            raise InvalidInputError(f"TimingOptions.grid_points must be an integer >= 2, got {g!r}")
-        object.__setattr__(self, "grid_points", int(g))
-        if not isinstance(self.use_torque, (bool, np.bool_)):
-            raise InvalidInputError(f"TimingOptions.use_torque must be a bool, got {self.use_torque!r}")
-        object.__setattr__(self, "use_torque", bool(self.use_torque))
-        if self.profile not in PROFILES:
-            raise InvalidInputError(f"TimingOptions.profile must be one of {PROFILES}, got {self.profile!r}")
 
     def torque_bound(self, gravity: ArrayLike) -> Array:
         """Per-joint torque bound (9,) [N m] on a path with gravity torques ``gravity`` (m, 9) [N m].
