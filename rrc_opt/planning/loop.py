@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .._checks import as_rng
+from .._checks import as_rng, instance
 from ..clock import Clock, WallClock, make_clock
 from ..errors import InvalidInputError
 from ..geometry import Pose, distance, interpolate, path_length, quat_to_matrix
@@ -74,7 +74,7 @@ class Planner:
     """
 
     def __init__(self, obj: ObjectSpec | str, robot: TriFinger | None = None) -> None:
-        self.robot = robot or TriFinger.load()
+        self.robot = TriFinger.load() if robot is None else instance(robot, "robot", TriFinger)
         self.collision = CollisionModel(self.robot, obj)
         self.obj: ObjectSpec = self.collision.obj
         self._samplers: dict[GraspOptions, GraspSampler] = {}
@@ -112,11 +112,10 @@ class Planner:
             clock: the clock to run the budget on and charge the work to (default: a new one of
                 ``options.clock``); a caller that plans in parts passes its own.
         """
-        options = options or PlanOptions()
-        if not isinstance(options, PlanOptions):
-            raise InvalidInputError(f"options must be PlanOptions, got {type(options).__name__}")
-        if not isinstance(state, State) or not isinstance(goal, Goal):
-            raise InvalidInputError("plan needs a State and a Goal")
+        options = PlanOptions() if options is None else instance(options, "options", PlanOptions)
+        instance(state, "state", State)
+        instance(goal, "goal", Goal)
+        instance(clock, "clock", Clock, allow_none=True)  # type: ignore[type-abstract]  # a runtime-checkable protocol
         if goal.obj != self.obj or state.obj != self.obj:
             raise InvalidInputError(f"this planner is for the {self.obj.name}; got a state of the "
                                     f"{state.obj.name} and a goal for the {goal.obj.name}")
@@ -161,8 +160,10 @@ class _Run:
         self.wall_clock = isinstance(self.clock, WallClock)
         self.wall0 = time.perf_counter()
         self.counts0 = dict(self.clock.counts)
+        t_start = self.clock.now()
         self.clock.charge("plan")
         self.t0 = self.clock.now()
+        self.setup = self.t0 - t_start  # the fixed cost of a run on its clock (outside its budget)
         self.deadline = self.t0 + options.budget  # on the wall clock, extended by the (uncharged) builds
         self.rng = as_rng(options.seed)
         self.stats = PlanStats(planner=options.rrt.planner, mode=options.mode)
@@ -288,7 +289,7 @@ class _Run:
         if self.left() > 0:
             ts = time.perf_counter()
             n0 = search.checker.checks
-            P, Q, J = shortcut(search.checker, P, Q, J, o.rrt.n_shortcuts, self.rng)
+            P, Q, J = shortcut(search.checker, P, Q, J, o.rrt.n_shortcuts, self.rng, self.deadline)
             stats.time_shortcut += time.perf_counter() - ts
             stats.checks += search.checker.checks - n0
         if o.mode != "rrt_only" and self.left() < o.optimize.max_time:
@@ -355,7 +356,7 @@ class _Run:
             return self.planner.plan(state, goal, options=options, clock=self.clock)
 
         return plan_regrasp(plan_part, self.planner.obj, self.state, self.goal, self.o, self.clock, self.deadline,
-                            self.stats)
+                            self.stats, self.setup)
 
     def realiser(self, grasp: Grasp) -> Callable[[Array, Array, Array], Array | None]:
         """``realise(position (3,), quaternion (4,), seed (9,))``: the joints holding ``grasp`` at that pose
@@ -386,6 +387,5 @@ def planner_for(obj: ObjectSpec | str) -> Planner:
 
 def plan(state: State, goal: Goal, *, options: PlanOptions | None = None) -> Plan:
     """Plan a grasp and a path of object poses from ``state`` to ``goal`` (models cached per object)."""
-    if not isinstance(goal, Goal):
-        raise InvalidInputError(f"goal must be a Goal, got {type(goal).__name__}")
+    instance(goal, "goal", Goal)
     return planner_for(goal.obj).plan(state, goal, options=options)

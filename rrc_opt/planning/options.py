@@ -29,9 +29,12 @@ class PlanOptions:
     """Options of :func:`~rrc_opt.planning.plan` (validated when built).
 
     Attributes:
-        budget: time limit of the whole loop [s] on its clock. Building an optimisation problem on its
+        budget: time limit of the whole loop [s] on its clock (> 0). Building an optimisation problem on its
             first use (about a second, once per process; see :meth:`~rrc_opt.planning.Planner.prepare`) is
-            not counted.
+            not counted. The loop reads the clock between units of work (a batch of grasp candidates, an RRT
+            step, a shortcut attempt, an optimisation, started only with ``optimize.max_time`` left), so it
+            ends within the last unit it started: a few milliseconds past the budget with the default options
+            on the work clock. A regrasp's two plans, with their fixed costs, stay within the budget.
         clock: ``"work"`` (default): budgets run on a model of the work done (:class:`~rrc_opt.clock.WorkClock`,
             calibrated to this machine kind's wall time), so that a plan depends only on its inputs and
             seed; ``"wall"``: on the wall clock, for runs next to a real robot.

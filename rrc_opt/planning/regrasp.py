@@ -28,7 +28,7 @@ PlanFunction = Callable[[State, Goal, PlanOptions], Plan]
 
 
 def plan_regrasp(plan: PlanFunction, obj: ObjectSpec, state: State, goal: Goal, options: PlanOptions,
-                 clock: Clock, deadline: float, stats: PlanStats) -> Plan | None:
+                 clock: Clock, deadline: float, stats: PlanStats, setup: float = 0.0) -> Plan | None:
     """A regrasp plan (see the module docstring), or None when none is found before ``deadline``.
 
     Args:
@@ -38,6 +38,8 @@ def plan_regrasp(plan: PlanFunction, obj: ObjectSpec, state: State, goal: Goal, 
         state, goal, options: the problem and the options of the enclosing run.
         clock: the enclosing run's planning clock; deadline: the time on it [s] by which to give up.
         stats: the enclosing run's statistics (regrasp tries; the parts' counters are added to it).
+        setup: the fixed cost [s] of a run of the loop on ``clock``, which each part pays outside its budget:
+            a set-down pose is tried only while the parts and their set-ups fit before ``deadline``.
 
     Returns:
         The first part's plan, whose ``set_down_pose`` and ``follow_up`` hold the pose set down at and the
@@ -48,11 +50,13 @@ def plan_regrasp(plan: PlanFunction, obj: ObjectSpec, state: State, goal: Goal, 
     fractions = options.via_fractions
     for i, f in enumerate(fractions):
         remaining = deadline - clock.now()
-        if remaining <= 0.0:
-            return None
         # Half of what is left for each set-down pose in turn ("auto": the search for a single grasp goes on
-        # after the last one); all of it for the last one of "always".
-        share = remaining if (options.regrasp == "always" and i == len(fractions) - 1) else remaining / 2
+        # after the last one), the parts' two set-ups within the other half; all of it but the set-ups for the
+        # last one of "always".
+        last = options.regrasp == "always" and i == len(fractions) - 1
+        share = remaining - 2.0 * setup if last else min(remaining / 2, remaining - 2.0 * setup)
+        if share <= 0.0:
+            return None
         xy = start.position[:2] + f * (goal.pose.position[:2] - start.position[:2])
         lifted = Pose([xy[0], xy[1], lowest + options.via_lift], start.orientation)
         if not in_workspace(obj.corners, lifted.position, lifted.rotation):

@@ -353,7 +353,8 @@ def _result(tree: _Tree, i: int, found: bool, checks: int, t0: float, it: int) -
     return RRTResult(found, P, Q, J, float(tree.cost[i]), tree.n, checks, time.perf_counter() - t0, it)
 
 
-def shortcut(checker: PoseChecker, P: Array, Q: Array, J: Array, n: int, rng: np.random.Generator) -> Path:
+def shortcut(checker: PoseChecker, P: Array, Q: Array, J: Array, n: int, rng: np.random.Generator,
+             deadline: float | None = None) -> Path:
     """Random shortcutting: ``n`` attempts to replace a stretch of the path by a straight checked edge.
 
     A stretch is replaced only when the edge is shorter (pose distance), passes the edge checks and
@@ -363,13 +364,14 @@ def shortcut(checker: PoseChecker, P: Array, Q: Array, J: Array, n: int, rng: np
     Args:
         checker: the feasibility checks of the search; P (m, 3), Q (m, 4), J (m, 9): the path.
         n: attempts. rng: random generator.
+        deadline: time on ``checker.clock`` after which no attempt starts (default: none).
 
     Returns:
         The new (P, Q, J).
     """
     for _ in range(n):
         m = len(P)
-        if m < 3:
+        if m < 3 or (deadline is not None and checker.clock.now() >= deadline):
             break
         a, b = sorted(rng.choice(m, size=2, replace=False))
         if b - a < 2:
