@@ -64,6 +64,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from .._checks import instance
 from ..errors import InvalidInputError
 from ..geometry import Pose
 from ..model.platform import PLATFORMS, Platform, make_platform
@@ -137,11 +138,9 @@ def plan_and_execute(state: State, goal: Goal, *, options: EpisodeOptions | None
         An :class:`EpisodeResult` with the reward (on the object's true pose), the final pose, the plans and
         the log of events.
     """
-    options = options or EpisodeOptions()
-    if not isinstance(options, EpisodeOptions):
-        raise InvalidInputError(f"options must be EpisodeOptions, got {type(options).__name__}")
-    if not isinstance(state, State) or not isinstance(goal, Goal):
-        raise InvalidInputError("plan_and_execute needs a State and a Goal")
+    options = EpisodeOptions() if options is None else instance(options, "options", EpisodeOptions)
+    instance(state, "state", State)
+    instance(goal, "goal", Goal)
     if state.obj != goal.obj:
         raise InvalidInputError(f"state is for the {state.obj.name}, goal for the {goal.obj.name}")
     t0 = time.perf_counter()

@@ -11,6 +11,7 @@ import itertools
 import logging
 import math
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -102,7 +103,8 @@ class EpisodeRunner:
         self.feedback = bool(c.kp_pos or c.kd_pos or c.kp_rot or c.kd_rot)  # object-pose references needed
         self.cost = goal_cost(goal)
         self.costs = goal_costs(goal)
-        self.k = max(1, int(round(options.control_period / self.dt)))  # simulation steps per control period
+        # Simulation steps per control period (no more than the episode has).
+        self.k = min(max(1, int(round(options.control_period / self.dt))), max(1, self.n_steps))
         # The object's qpos after each step, position and quaternion (w, x, y, z), until their costs are summed.
         self._poses = np.empty((max(_COST_BLOCK, self.k), 7))
         self._kept = 0  # rows of _poses not summed yet
@@ -195,9 +197,11 @@ class EpisodeRunner:
                                   c[first - s0 - 1 :: 10].tolist()))
         self._kept, self._kept_from = 0, s0 + n
 
-    def periods(self, n: int) -> list[tuple[int, int]]:
-        """``n`` simulation steps as control periods: (first step, steps) pairs."""
-        return [(i, min(self.k, n - i)) for i in range(0, n, self.k)]
+    def periods(self, n: int) -> Iterator[tuple[int, int]]:
+        """``n`` simulation steps as control periods: (first step, steps) pairs, made as they are used (a
+        hold or a move longer than the episode ends with it, at :class:`EpisodeOver`)."""
+        k = self.k
+        return ((i, min(k, n - i)) for i in range(0, n, k))
 
     def hold(self, q_ref: Array, duration: float, grasp: Grasp | None = None) -> None:
         for _, k in self.periods(max(1, int(round(duration / self.dt)))):

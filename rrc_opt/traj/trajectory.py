@@ -29,14 +29,17 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.interpolate import CubicSpline
 
+from .._checks import number
 from ..errors import InvalidInputError
 from ..geometry import slerp
 from .smooth import min_jerk
 
-__all__ = ["Trajectory", "TrajectorySamples"]
+__all__ = ["Trajectory", "TrajectorySamples", "MAX_SAMPLES"]
 
 Array = NDArray[np.float64]
 
+MAX_SAMPLES = 10_000_000
+"""Most samples of one :meth:`Trajectory.sample` (each is 35 float64 numbers, 280 bytes)."""
 _SMOOTH_TABLE = 201
 """Samples of the minimum-jerk law kept as the grid of a smooth trajectory (for :meth:`Trajectory.time_at`)."""
 
@@ -190,12 +193,14 @@ class Trajectory:
         interval is shorter than ``1 / rate`` unless the duration is a multiple of it.
 
         Raises:
-            InvalidInputError: ``rate`` not a finite number > 0.
+            InvalidInputError: ``rate`` not a finite number > 0, or so high that the samples would be more
+                than :data:`MAX_SAMPLES`.
         """
-        if (isinstance(rate, bool) or not isinstance(rate, (int, float, np.integer, np.floating))
-                or not math.isfinite(rate) or rate <= 0):
-            raise InvalidInputError(f"rate must be finite and > 0 [Hz], got {rate!r}")
-        dt = 1.0 / float(rate)
+        rate = number(rate, "rate [Hz]", strict=True)
+        if self.duration * rate >= MAX_SAMPLES:
+            raise InvalidInputError(f"rate {rate!r} Hz gives more than {MAX_SAMPLES} samples over "
+                                    f"{self.duration:.4g} s; at most {MAX_SAMPLES / max(self.duration, 1e-9):.4g} Hz")
+        dt = 1.0 / rate
         t: Array = np.arange(int(math.floor(self.duration / dt + 1e-9)) + 1, dtype=np.float64) * dt
         if self.duration - t[-1] > 1e-9 * max(1.0, self.duration):
             t = np.append(t, self.duration)
