@@ -30,7 +30,7 @@ from .._checks import check_fields, choice, integer, number
 from ..clock import Clock, WallClock
 
 __all__ = ["RRTOptions", "RRTResult", "PoseChecker", "plan_rrt", "shortcut", "PlannerName", "PLANNERS",
-           "MAX_NODES", "Realise", "MotionCheck", "Path"]
+           "MAX_NODES", "MAX_SHORTCUTS", "Realise", "MotionCheck", "Path"]
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
@@ -43,6 +43,9 @@ PLANNERS: tuple[PlannerName, ...] = ("rrt", "rrt_connect", "birrt")
 """Every search variant."""
 MAX_NODES = 1_000_000
 """Largest :attr:`RRTOptions.max_nodes` (a search of that many nodes takes minutes of pose checks)."""
+MAX_SHORTCUTS = 1000
+"""Largest :attr:`RRTOptions.n_shortcuts` (an attempt that finds nothing to shorten costs no work on the
+planning clock, so the deadline does not end a long run of them)."""
 Realise = Callable[[Array, Array, Array], Array | None]
 """``realise(position (3,) [m], quaternion (4,), seed joints (9,) [rad]) -> joints (9,) or None``."""
 MotionCheck = Callable[[Array, Array], bool]
@@ -65,7 +68,8 @@ class RRTOptions:
         max_nodes: tree size limit, 1 to :data:`MAX_NODES` (for ``"birrt"`` both trees together; the trees'
             arrays are allocated for this many nodes).
         budget: time limit of one search [s] on the checker's clock (:mod:`rrc_opt.clock`).
-        n_shortcuts: random shortcut attempts after a path is found (>= 0; they stop at the planner's deadline).
+        n_shortcuts: random shortcut attempts after a path is found, 0 to :data:`MAX_SHORTCUTS` (they stop at the
+            planner's deadline).
 
     Raises:
         InvalidInputError: a value outside its range (named in the message).
@@ -86,7 +90,7 @@ class RRTOptions:
         check_fields(self, "RRTOptions", planner=partial(choice, choices=PLANNERS), step_position=positive,
                      step_rotation=positive, edge_resolution=positive, max_joint_step=positive, budget=positive,
                      goal_bias=partial(number, high=1.0), max_nodes=partial(integer, low=1, high=MAX_NODES),
-                     n_shortcuts=integer)
+                     n_shortcuts=partial(integer, high=MAX_SHORTCUTS))
 
 
 class PoseChecker:
