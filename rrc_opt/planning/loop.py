@@ -99,7 +99,7 @@ class Planner:
     def prepare(self, options: PlanOptions | None = None) -> None:
         """Build the trajectory-optimisation problems ahead (a one-time cost of a few seconds that
         :meth:`plan` otherwise pays on first use, outside its budget)."""
-        o = options or PlanOptions()
+        o = PlanOptions() if options is None else instance(options, "options", PlanOptions)
         self.optimizer(o.optimize, o.clock == "wall").prepare()
 
     def plan(self, state: State, goal: Goal, *, options: PlanOptions | None = None, clock: Clock | None = None) -> Plan:

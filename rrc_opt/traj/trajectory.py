@@ -126,7 +126,7 @@ class Trajectory:
     # ---------------------------------------------------------------- path parameter
     def path_state(self, t: ArrayLike) -> tuple[Array, Array, Array]:
         """Path parameter ``s``, ``sd`` [1/s], ``sdd`` [1/s^2] at times ``t`` (scalar or (m,)) [s]."""
-        tc = np.clip(np.asarray(t, dtype=float), 0.0, self.duration)
+        tc = np.clip(_scalar_or_vector(t, "t [s]"), 0.0, self.duration)
         if self._smooth is not None:
             return min_jerk(tc / self._smooth, self._smooth)
         i = np.clip(np.searchsorted(self.grid_times, tc, side="right") - 1, 0, len(self._u) - 1)
@@ -137,7 +137,7 @@ class Trajectory:
 
     def time_at(self, s: ArrayLike) -> Array:
         """Times [s] at which the path parameter reaches ``s`` (scalar or (m,), clamped to [0, 1])."""
-        sc = np.clip(np.asarray(s, dtype=float), self.grid[0], self.grid[-1])
+        sc = np.clip(_scalar_or_vector(s, "s"), self.grid[0], self.grid[-1])
         if self._smooth is not None:  # invert the monotone polynomial: table, then Newton steps
             u: Array = np.interp(sc, self.grid, self.grid_times / self._smooth)
             for _ in range(4):
@@ -221,3 +221,17 @@ class Trajectory:
     def __repr__(self) -> str:
         return (f"Trajectory(duration={self.duration:.4g} s, grid={len(self.grid)}, "
                 f"waypoints={len(self.waypoint_times)})")
+
+
+def _scalar_or_vector(value: ArrayLike, name: str) -> Array:
+    """``value`` as a float64 scalar (a 0-d array) or (m,) array, without NaN (infinities are clamped like any
+    value outside the range); :class:`InvalidInputError` naming ``name`` otherwise."""
+    try:
+        arr = np.asarray(value)
+        ok = arr.dtype.kind in "fiu" and arr.ndim <= 1
+    except (TypeError, ValueError):  # a ragged sequence
+        ok = False
+    if not ok or np.isnan(arr).any():
+        raise InvalidInputError(f"{name} must be a number or an (m,) array of numbers, not NaN, got {value!r}")
+    out: Array = arr.astype(np.float64, copy=False)
+    return out
