@@ -91,6 +91,8 @@ class Goal:
         pose carries no difficulty: pass ``level`` (with the other format it must match the file's, if given)."""
         if not isinstance(data, Mapping):
             raise InvalidInputError(f"goal data must be a JSON object, got {data!r}")
+        if level is not None:
+            level = _check_level(level)  # (True and 1.0 would pass for the difficulty 1)
         try:
             if "goal" in data:
                 pose, file_level = data["goal"], data["difficulty"]
