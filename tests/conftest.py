@@ -1,5 +1,8 @@
+import os
+
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, settings
 
 from rrc_opt import TriFinger
 from rrc_opt.planning import PlanOptions, planner_for
@@ -38,3 +41,11 @@ def cuboid_planner():
 @pytest.fixture(scope="session", params=["cube", "cuboid"])
 def planner(request):
     return request.getfixturevalue(f"{request.param}_planner")
+
+
+# Property-based tests (tests/test_fuzz_*.py): a fixed profile, so that every run (CI's included) draws the same
+# examples; HYPOTHESIS_PROFILE=explore draws new ones on each run (and keeps failures in .hypothesis/).
+settings.register_profile("ci", derandomize=True, database=None, deadline=None, print_blob=True,
+                          suppress_health_check=[HealthCheck.too_slow])
+settings.register_profile("explore", deadline=None, print_blob=True, suppress_health_check=[HealthCheck.too_slow])
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
