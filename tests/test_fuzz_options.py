@@ -102,12 +102,12 @@ def test_grasp_options(args):
 
 @FUZZ
 @given(args=calls({}, {
-    "knot_spacing": positive(0.1), "min_knots": fz.integer(3, 16), "max_knots": fz.integer(16, 64, cap=MAX_KNOTS),
+    "knot_spacing": positive(0.1), "min_knots": fz.integer(3, 16),
+    "max_knots": Arg(fz.integer(16, 64).good, fz.integer(3, 64, cap=MAX_KNOTS).bad),  # (not below min_knots)
     "trust_region": positive(1.0), "max_joint_step": positive(1.0), "w_length": fz.number(0.0, 10.0),
     "w_goal": fz.number(0.0, 1e3), "max_iter": fz.integer(1, 500), "max_time": positive(5.0),
     "clearance": fz.number(0.0, 0.01), "clearance_points": fz.integer(0, 10, cap=100),
-    "floor_clearance": fz.number(0.0, 0.01),
-    "floor_ramp": fz.integer(1, 10)}))
+    "floor_clearance": fz.number(0.0, 0.01), "floor_ramp": fz.integer(1, 10)}))
 def test_opt_options(args):
     check_options(OptOptions, args)
 
