@@ -34,7 +34,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..errors import InvalidInputError, MissingDependencyError
+from .._checks import integer
+from ..errors import MissingDependencyError
 from ..geometry import Pose
 from .frontend import FrontendPlatform
 from .objects import ObjectSpec
@@ -78,9 +79,7 @@ class PyBulletPlatform(FrontendPlatform):
     def __init__(self, obj: ObjectSpec | str = "cube", *, camera_delay_steps: int = CAMERA_DELAY_STEPS) -> None:
         super().__init__(obj)
         self._pb, self._tp, self._objects, self._move_cube = _import()
-        if isinstance(camera_delay_steps, bool) or not isinstance(camera_delay_steps, int) or camera_delay_steps < 0:
-            raise InvalidInputError(f"camera_delay_steps must be an integer >= 0, got {camera_delay_steps!r}")
-        self.camera_delay_steps = camera_delay_steps
+        self.camera_delay_steps = integer(camera_delay_steps, "camera_delay_steps")
         self.frontend = None
         self.reset(np.tile([0.0, 0.9, -1.7], 3))
 
