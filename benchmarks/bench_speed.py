@@ -90,7 +90,7 @@ def replay(scene: MujocoScene, spec: EpisodeSpec,
 
 def bench_episode(spec: EpisodeSpec, repeats: int) -> dict[str, Any]:
     calls, row = record_commands(spec)
-    final = sweep._SCENES[spec.obj, spec.options().scene].object_pose().position.copy()  # run_episode's scene
+    final = sweep.platform_for(spec.obj, spec.options()).true_object_pose().position.copy()  # run_episode's scene
     steps = sum(n for _, _, n in calls)
     if row["status"] != "ok" or steps != row["steps"]:
         raise RuntimeError(f"episode {spec} failed or its steps were not all recorded: {row}")

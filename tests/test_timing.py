@@ -23,7 +23,7 @@ from rrc_opt.traj.timing import (
 # ---------------------------------------------------------------------------- options
 def test_option_defaults():
     o = TimingOptions()
-    assert (o.velocity_limit, o.acceleration_limit, o.object_acceleration_limit) == (3.0, 30.0, 2.0)
+    assert (o.velocity_limit, o.acceleration_limit, o.object_acceleration_limit) == (1.5, 30.0, 1.0)
     assert o.grid_points == 200 and o.use_torque is True and 0.0 < o.torque_margin < TAU_MAX
     assert o.profile == "time_optimal"
     with pytest.raises(AttributeError):

@@ -115,6 +115,17 @@ _SCENES: dict[tuple[str, SceneOptions, str], Platform] = {}
 """The scenes of this process, per object and scene options (built once, reset per episode)."""
 
 
+def platform_for(obj: str, options: EpisodeOptions) -> Platform:
+    """The platform the episodes of ``obj`` with ``options`` run on in this process (built once per object,
+    world options and platform, and reset by each episode)."""
+    key = (obj, options.scene, options.platform)
+    scene = _SCENES.get(key)
+    if scene is None:
+        scene = _SCENES[key] = (options.scene.build(obj) if options.platform == "mujoco"
+                                else make_platform(options.platform, get_object(obj)))
+    return scene
+
+
 def run_episode(spec: EpisodeSpec) -> Row:
     """Run one episode and return its row (:data:`ROW_FIELDS`); never raises: an episode that fails is a
     row with ``status`` ``"error"``."""
@@ -124,11 +135,7 @@ def run_episode(spec: EpisodeSpec) -> Row:
     try:
         state, goal = episode_problem(spec.obj, spec.level, spec.index, spec.base_seed)
         options = spec.options()
-        key = (spec.obj, options.scene, options.platform)
-        scene = _SCENES.get(key)
-        if scene is None:
-            scene = _SCENES[key] = (options.scene.build(spec.obj) if options.platform == "mujoco"
-                                    else make_platform(options.platform, get_object(spec.obj)))
+        scene = platform_for(spec.obj, options)
         res = plan_and_execute(state, goal, options=options, platform=scene)
         tips = planner_for(spec.obj).robot.fingertip_positions(state.q)
         bound = lower_bound(state, goal, tips, options.duration, timing=options.plan.timing)

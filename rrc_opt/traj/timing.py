@@ -111,7 +111,11 @@ class TimingOptions:
     """Options of :func:`time_parametrize` (validated when built).
 
     Attributes:
-        velocity_limit: joint speed bound [rad/s], at most the robot's 10 rad/s.
+        velocity_limit: joint speed bound [rad/s], at most the robot's 10 rad/s. The defaults of this bound
+            (1.5) and of ``object_acceleration_limit`` (1.0) are measured: against 3.0 and 2.0, on the same 20
+            seeded episodes per cell, the cube ended within 0.02 of a level-4 goal in 80 % of them instead of
+            60 %, with fewer drops, and no cell of either object at levels 1-4 got worse beyond its spread
+            (README's figures).
         acceleration_limit: joint acceleration bound [rad/s^2].
         torque_margin: torque kept free for the PD and force terms [N m]; the
             constraint is ``|tau| <= 0.396 - torque_margin`` (see :meth:`torque_bound`).
@@ -139,10 +143,10 @@ class TimingOptions:
         InvalidInputError: a value outside its range (named in the message).
     """
 
-    velocity_limit: float = 3.0
+    velocity_limit: float = 1.5
     acceleration_limit: float = 30.0
     torque_margin: float = 0.1
-    object_acceleration_limit: float = 2.0
+    object_acceleration_limit: float = 1.0
     grid_points: int = 200
     use_torque: bool = True
     profile: Profile = "time_optimal"
