@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .._checks import number
 from ..errors import InvalidInputError, MissingDependencyError
 from ..geometry import Pose
 from .frontend import FrontendPlatform
@@ -57,7 +58,7 @@ class RobotPlatform(FrontendPlatform):
         else:
             action = frontend.Action
         self.frontend, self.Action = frontend, action
-        self.start_tolerance = float(start_tolerance)
+        self.start_tolerance = number(start_tolerance, "start_tolerance", strict=True)
         self._robot = TriFinger.load()
 
     def reset(self, q: ArrayLike, dq: ArrayLike | None = None, object_pose: Pose | None = None) -> None:
