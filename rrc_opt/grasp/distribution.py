@@ -252,6 +252,7 @@ class WrenchDistributor:
         if fqp is None:
             fqp = self._qps[ka] = ForceQP(ka, self.n_edges, self.mu, self.min_normal_force, self._settings)
         A = _grasp_matrix(pa, scale, fqp.A)
+        fqp.set_contacts(pa, scale)
         b = w.copy()
         b[3:] /= scale
         frames = _frames(na)

@@ -127,6 +127,9 @@ class ForceQP:
         self.active: tuple[Rows, Rows] | None = None  # active upper and lower rows of the last solution
         self.kkt: tuple[Array, NDArray[np.int32]] | None = None  # LU factor and pivots of the KKT matrix
         self.kkt_rhs = np.zeros(0)
+        # Wrench rows of the KKT systems: all six, or for two contacts the five independent ones (a pinch
+        # cannot twist the object about the line through its contacts: one row depends on the others).
+        self.eq_rows: NDArray[np.intp] | None = None
         self.kkt_tol: float | None = None
         self.u_tol, self.l_tol, self.nu_sign = self.u, self.l, np.zeros(0)
         self.u_tol_list: list[float] = []  # the same as plain floats
@@ -238,6 +241,20 @@ class ForceQP:
         self.active = (upper, lower)
         self.kkt = None
 
+    def set_contacts(self, p: Array, scale: float) -> None:
+        """Note the active contact points p (ka, 3) [m] of the grasp matrix just built (``scale``: its torque
+        scale [m]): with two contacts, the wrench row the other five determine is left out of the KKT systems.
+        The left null vector of the two-contact grasp matrix is ``((p1 x d) / scale, d)`` with ``d`` along
+        ``p2 - p1`` (force rows, scaled torque rows); the torque row of its largest component goes."""
+        self.kkt = None
+        if self.ka != 2:
+            self.eq_rows = None
+            return
+        d = p[1] - p[0]
+        y = np.concatenate([np.cross(p[0], d) / scale, d])
+        drop = int(np.argmax(np.abs(y)))
+        self.eq_rows = np.array([r for r in range(6) if r != drop], dtype=np.intp)
+
     def exact_solve(self, b: Array, tol: float) -> Array | None:
         """The optimum for the wrench rows' right-hand side b (6,) by :meth:`active_set_solve` from a fixed
         start, every normal force at its least value (where a distribution that holds the object mostly
@@ -246,7 +263,9 @@ class ForceQP:
         to the last bit whatever the process; ProxSuite state is not touched (``qp`` is dropped: it belongs
         to another problem)."""
         self.qp = None
-        self.active = (np.zeros(0, dtype=np.intp), np.asarray(self.normal_rows, dtype=np.intp))
+        # With two contacts the normal rows and the five wrench rows would be 7 equations in 6 unknowns.
+        start = self.normal_rows if self.eq_rows is None else []
+        self.active = (np.zeros(0, dtype=np.intp), np.asarray(start, dtype=np.intp))
         self.kkt = None
         return self.active_set_solve(b, tol, rounds=2 * self.n_in)
 
@@ -298,14 +317,16 @@ class ForceQP:
         set, or None when its KKT matrix is singular (the active rows and A are linearly dependent)."""
         assert self.active is not None
         upper, lower = self.active
-        nv, ne = self.A.shape[1], 6
+        rows = self.eq_rows
+        Ae = self.A if rows is None else self.A[rows]
+        nv, ne = Ae.shape[1], Ae.shape[0]
         if self.kkt is None:
             act = np.concatenate([upper, lower])
             na = len(act)
             K = np.zeros((nv + ne + na, nv + ne + na))
             K[:nv, :nv] = self.H
-            K[:nv, nv : nv + ne] = self.A.T
-            K[nv : nv + ne, :nv] = self.A
+            K[:nv, nv : nv + ne] = Ae.T
+            K[nv : nv + ne, :nv] = Ae
             Ca = self.C[act]
             K[:nv, nv + ne :] = Ca.T
             K[nv + ne :, :nv] = Ca
@@ -325,7 +346,7 @@ class ForceQP:
             self.nu_sign = np.concatenate([-np.ones(len(upper)), np.ones(len(lower))])
             self.u_tol_list, self.l_tol_list = self.u_tol.tolist(), self.l_tol.tolist()
             self.nu_sign_list = self.nu_sign.tolist()
-        self.kkt_rhs[nv : nv + ne] = b
+        self.kkt_rhs[nv : nv + ne] = b if rows is None else b[rows]
         sol: Array = dgetrs(*self.kkt, self.kkt_rhs)[0]
         return sol[:nv], sol[nv + ne :]
 
