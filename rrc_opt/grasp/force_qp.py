@@ -318,9 +318,9 @@ class ForceQP:
         assert self.active is not None
         upper, lower = self.active
         rows = self.eq_rows
-        Ae = self.A if rows is None else self.A[rows]
-        nv, ne = Ae.shape[1], Ae.shape[0]
+        nv, ne = self.A.shape[1], 6 if rows is None else len(rows)
         if self.kkt is None:
+            Ae = self.A if rows is None else self.A[rows]
             act = np.concatenate([upper, lower])
             na = len(act)
             K = np.zeros((nv + ne + na, nv + ne + na))

@@ -54,6 +54,7 @@ class FrontendPlatform:
         self._ctrl = np.zeros(9)
         self._kp = self._kd = 0.0
         self._seen: list[tuple[float, Pose]] = []
+        self._camera: tuple[int, tuple[Pose, float, float]] | None = None  # (actions sent, the observation)
 
     def _start(self, q: Array, dq: Array, index: int = 0) -> None:
         """Zero controls, gains, time and observations, the joints at ``q``, ``dq``, the front end at its time
@@ -64,6 +65,7 @@ class FrontendPlatform:
         self._ctrl = np.zeros(9)
         self._kp = self._kd = 0.0
         self._seen = []  # the last two distinct object observations (capture time [s], pose)
+        self._camera = None
 
     # ----------------------------------------------------------- what a subclass may change
     def _observe(self, t: int) -> Any:
@@ -106,14 +108,18 @@ class FrontendPlatform:
         return self._dq.copy()
 
     def camera_observation(self) -> tuple[Pose, float, float]:
-        """The latest object-pose observation: (pose, its age [s], confidence in [0, 1])."""
+        """The latest object-pose observation: (pose, its age [s], confidence in [0, 1]); read once per step."""
+        if self._camera is not None and self._camera[0] == self._t:
+            return self._camera[1]
         t = self._index
         cam = self.frontend.get_camera_observation(t)
         est = cam.filtered_object_pose
         stamp = cam.cameras[0].timestamp
         age = 0.0 if stamp is None else self._stamp(t) - float(stamp)
         pose = Pose(np.asarray(est.position, dtype=float), np.asarray(est.orientation, dtype=float))
-        return pose, age, float(est.confidence)
+        seen = (pose, age, float(est.confidence))
+        self._camera = (self._t, seen)
+        return seen
 
     def object_pose(self) -> Pose:
         """The object's pose as the front end's tracker gives it now (late: see :attr:`observed_at`)."""
