@@ -7,6 +7,7 @@ upper, middle, lower joint each.
 import logging
 from typing import Any
 
+from . import _proxsuite  # noqa: F401  (first: ProxSuite's baseline build, see rrc_opt._proxsuite)
 from .errors import InvalidInputError, ModelError, RrcOptError
 from .geometry import Pose
 from .model.objects import CUBE, CUBOID, ObjectSpec

@@ -1,7 +1,7 @@
 """The package's layers import downward only.
 
-errors, checks and clocks -> geometry and workspace bounds -> model -> task rules -> grasp, traj -> planning
--> control -> evaluation -> command line (and the package's own namespace, which exposes everything).
+errors, checks, clocks and the ProxSuite build -> geometry and workspace bounds -> model -> task rules -> grasp,
+traj -> planning -> control -> evaluation -> command line (and the package's own namespace, which exposes everything).
 """
 
 import ast
@@ -12,7 +12,7 @@ import pytest
 ROOT = pathlib.Path(__file__).resolve().parents[1] / "rrc_opt"
 
 LAYERS = {
-    "errors": 0, "_checks": 0, "clock": 0,
+    "errors": 0, "_checks": 0, "clock": 0, "_proxsuite": 0,
     "geometry": 1, "workspace": 1,
     "model": 2,
     "task": 3,

@@ -30,19 +30,9 @@ def _specs():
 
 
 def _machine_free(rows):
+    """The rows without their wall times, to be compared bit for bit (in another process too)."""
     return sorted(tuple((k, json.dumps(r[k], sort_keys=True)) for k in ROW_FIELDS if k not in WALL_FIELDS)
                    for r in rows)
-
-
-_ROUNDED = ("reward", "final_cost", "planning_time")
-
-
-def _across_processes(rows):
-    """The rows without wall times, the numbers of _ROUNDED to 9 significant digits: in another process,
-    ProxSuite's last bits follow where its arrays lie in memory, and an episode's sums can differ there
-    (every decision, count and event must still be the same)."""
-    return _machine_free([{k: float(f"{r[k]:.9g}") if k in _ROUNDED and r[k] is not None else r[k] for k in r}
-                          for r in rows])
 
 
 def test_problem_of_an_episode_is_fixed_by_its_cell_and_index():
@@ -86,7 +76,7 @@ def test_rows_have_every_field_and_the_same_episode_twice_is_identical(serial, t
 
 def test_two_jobs_give_the_rows_of_one(serial, tmp_path):
     rows, _ = serial
-    assert _across_processes(run_sweep(_specs(), tmp_path, jobs=2)) == _across_processes(rows)
+    assert _machine_free(run_sweep(_specs(), tmp_path, jobs=2)) == _machine_free(rows)
 
 
 def test_ray_gives_the_rows_of_the_pool(serial, tmp_path):
@@ -98,7 +88,7 @@ def test_ray_gives_the_rows_of_the_pool(serial, tmp_path):
         out = run_sweep(_specs(), tmp_path, jobs=2, backend="ray")
     finally:
         ray.shutdown()
-    assert _across_processes(out) == _across_processes(rows)
+    assert _machine_free(out) == _machine_free(rows)
 
 
 def test_an_interrupted_sweep_resumes_with_every_episode_once(serial, tmp_path, monkeypatch):
@@ -121,7 +111,7 @@ def test_an_interrupted_sweep_resumes_with_every_episode_once(serial, tmp_path, 
         run_sweep(_specs(), tmp_path, jobs=1)
     out = run_sweep(_specs(), tmp_path, jobs=1, resume=True)
     assert sorted(map(row_key, out)) == sorted(map(row_key, rows))  # every episode exactly once
-    assert _across_processes(out) == _across_processes(rows)
+    assert _machine_free(out) == _machine_free(rows)
 
 
 def test_an_episode_that_raises_is_a_row_with_its_error(tmp_path, monkeypatch):
