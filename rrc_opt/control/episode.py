@@ -67,6 +67,7 @@ from numpy.typing import NDArray
 from .._checks import instance
 from ..errors import InvalidInputError
 from ..geometry import Pose
+from ..model.observation import ObservedPlatform, observation_model
 from ..model.platform import PLATFORMS, Platform, make_platform
 from ..planning import Plan, planner_for
 from ..task import Goal, State
@@ -154,6 +155,10 @@ def plan_and_execute(state: State, goal: Goal, *, options: EpisodeOptions | None
     else:
         raise InvalidInputError(f"platform must be a Platform of the {goal.obj.name} or one of {PLATFORMS}, "
                                 f"got {name!r}")
+    model = observation_model(options.observation, goal.obj)
+    if not model.exact:
+        seed = options.plan.seed if options.observation_seed is None else options.observation_seed
+        sim = ObservedPlatform(sim, model, seed)
     sim.reset(state.q, state.dq, state.object_pose)
     planner = planner_for(goal.obj)
     if options.plan.mode != "rrt_only":

@@ -11,6 +11,7 @@ from .._checks import check_fields, choice, flag, instance, integer, number, opt
 from ..errors import InvalidInputError
 from ..model.mujoco_scene import SceneOptions
 from ..model.objects import get_object
+from ..model.observation import PROFILES, ObservationModel
 from ..model.platform import PLATFORMS
 from ..planning import PlanOptions
 from ..traj.timing import TimingOptions
@@ -91,6 +92,15 @@ class EpisodeOptions:
         platform: where the episode runs when :func:`plan_and_execute` is given no platform: ``"mujoco"``
             (the embedded MuJoCo scene, built with ``scene``) or ``"pybullet"`` (the organisers'
             ``trifinger_simulation``; see :mod:`rrc_opt.model.pybullet_platform`).
+        observation: how the loop sees the platform: an
+            :class:`~rrc_opt.model.observation.ObservationModel` or a profile name: ``"exact"`` (what the
+            platform reports, the default), ``"cube"``, ``"cuboid"`` (camera models with noise, see
+            :data:`~rrc_opt.model.observation.PROFILES`) or ``"tracker"`` (the profile of the episode's
+            object). Any but ``"exact"`` puts the platform behind an
+            :class:`~rrc_opt.model.observation.ObservedPlatform`; the reward keeps the true pose.
+        observation_seed: the seed of the observation noise (None: the plan options' seed).
+        min_pose_confidence: tip adjustments only on a pose whose confidence (``Platform.pose_confidence``) is
+            at least this.
         stop_at: end the episode early at the first event whose text starts with this (None: run the
             whole ``duration``); the reward then covers the steps run.
     """
@@ -122,6 +132,9 @@ class EpisodeOptions:
     control_period: float = 0.005
     scene: SceneOptions = field(default_factory=SceneOptions)
     platform: str = "mujoco"
+    observation: str | ObservationModel = "exact"
+    observation_seed: int | None = None
+    min_pose_confidence: float = 0.5
     stop_at: str | None = None
 
     def goes_direct(self, obj: str) -> bool:
@@ -146,10 +159,26 @@ class EpisodeOptions:
             centre_radius=optional_number, align_tolerance=optional_number, tip_gain=fraction,
             tip_rotation_gain=fraction, max_plans=partial(integer, low=1), max_preliminary=integer,
             count_planning_time=flag, direct_first=_object_switch, timed_moves=_object_switch,
-            platform=partial(choice, choices=PLATFORMS),
+            platform=partial(choice, choices=PLATFORMS), observation=_observation,
+            observation_seed=_optional_integer, min_pose_confidence=fraction,
         )
         if self.stop_at is not None and not isinstance(self.stop_at, str):
             raise InvalidInputError(f"EpisodeOptions.stop_at must be a string or None, got {self.stop_at!r}")
+
+
+def _observation(value: object, name: str) -> str | ObservationModel:
+    """An observation model or the name of a profile (checked against :data:`PROFILES` and ``"tracker"``)."""
+    if isinstance(value, ObservationModel):
+        return value
+    names = (*PROFILES, "tracker")
+    if not isinstance(value, str) or value not in names:
+        raise InvalidInputError(f"{name} must be an ObservationModel or one of {names}, got {value!r}")
+    return value
+
+
+def _optional_integer(value: object, name: str) -> int | None:
+    """None, or an integer >= 0."""
+    return None if value is None else integer(value, name)
 
 
 def _object_switch(value: object, name: str) -> bool | tuple[str, ...]:

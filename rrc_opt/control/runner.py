@@ -289,6 +289,7 @@ class EpisodeRunner:
         n = max(1, int(round(self.o.grasp_ramp / self.dt)))
         for i, k in self.periods(n):  # each period at the scale of its end
             self.step(q, grasp=grasp, force_scale=(i + k) / n, n=k)
+        self.sim.grasped(grasp.active)
 
     def track(self, ex: _Executable) -> bool:
         """Follow the trajectory; False when the object was dropped."""
@@ -334,7 +335,8 @@ class EpisodeRunner:
             d = pose.position - held.position
             if math.sqrt(d @ d) > drop:  # np.linalg.norm's numbers
                 return False
-            if period and i >= adjust_at and (self.o.tip_gain > 0 or turn > 0):
+            if (period and i >= adjust_at and (self.o.tip_gain > 0 or turn > 0)
+                    and sim.pose_confidence >= self.o.min_pose_confidence):
                 adjust_at += period
                 shift = self.o.tip_gain * (self.goal.pose.position - pose.position)
                 tips = self.robot.fingertip_positions(q_ref)
@@ -390,6 +392,7 @@ class EpisodeRunner:
         """Forces off, the active tips back along their normals and up, the fingers to ``q_back``; then
         wait (at most ``settle_time``) for the object to rest."""
         q = self.sim.joint_positions().copy()
+        self.sim.grasped(None)
         if grasp is not None:
             n = max(1, int(round(self.o.grasp_ramp / self.dt)))
             pose = self.sim.object_pose()

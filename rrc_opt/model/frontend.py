@@ -134,6 +134,14 @@ class FrontendPlatform:
         """When the pose :meth:`object_pose` returns was captured [s since the last reset]."""
         return self.time - self.camera_observation()[1]
 
+    @property
+    def pose_confidence(self) -> float:
+        """The tracker's confidence in the pose :meth:`object_pose` returns, in [0, 1]."""
+        return self.camera_observation()[2]
+
+    def grasped(self, active: ArrayLike | None) -> None:
+        """Nothing to do: the pose is the tracker's."""
+
     def object_velocity(self) -> Array:
         """(6,) the object's velocity from its last two observed poses: linear [m/s] (world frame), angular
         [rad/s] (object frame); zero until two observations were seen."""

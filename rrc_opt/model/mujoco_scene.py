@@ -475,6 +475,14 @@ class MujocoScene:
         """The same as :meth:`object_pose` (the scene observes the object exactly)."""
         return self.object_pose()
 
+    @property
+    def pose_confidence(self) -> float:
+        """1: the pose is read exactly."""
+        return 1.0
+
+    def grasped(self, active: ArrayLike | None) -> None:
+        """Nothing to do: the pose is read exactly."""
+
     def object_velocity(self) -> Array:
         """(6,) object velocity: linear [m/s] (world frame), angular [rad/s] (object frame, MuJoCo's convention)."""
         a = self._obj_vadr

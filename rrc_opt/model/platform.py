@@ -73,6 +73,16 @@ class Platform(Protocol):
         """When the pose :meth:`object_pose` returns now was captured [s since the last reset]."""
         ...
 
+    @property
+    def pose_confidence(self) -> float:
+        """How far :meth:`object_pose` can be trusted, in [0, 1] (1: exactly)."""
+        ...
+
+    def grasped(self, active: ArrayLike | None) -> None:
+        """Tell the platform that the fingertips ``active`` (3,) bool hold the object from now on (None: that
+        none does); a platform whose pose estimate uses the grasp follows it, others ignore it."""
+        ...
+
     def true_object_pose(self) -> Pose:
         """The object's pose in the simulation now, whatever the loop observes (for the reward and for
         checks; a real robot has none)."""
