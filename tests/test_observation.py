@@ -214,6 +214,6 @@ def test_an_episode_through_the_tracker_profile_is_deterministic():
     a = plan_and_execute(state, goal, options=options)
     b = plan_and_execute(state, goal, options=options)
     assert a.reward == b.reward and a.events == b.events
-    c = plan_and_execute(state, goal, options=dataclasses.replace(options, observation_seed=5))
+    c = plan_and_execute(state, goal, options=dataclasses.replace(options, noise_seed=5))
     assert c.reward != a.reward  # other noise
     assert any(text == "grasped" for _, text in a.events)

@@ -67,7 +67,9 @@ from numpy.typing import NDArray
 from .._checks import instance
 from ..errors import InvalidInputError
 from ..geometry import Pose
+from ..model.mujoco_scene import MujocoScene
 from ..model.observation import ObservedPlatform, observation_model
+from ..model.perturb import FaultyPlatform, apply_physics
 from ..model.platform import PLATFORMS, Platform, make_platform
 from ..planning import Plan, planner_for
 from ..task import Goal, State
@@ -97,6 +99,8 @@ class EpisodeResult:
         cost_trace: (m, 2) simulated time [s] and per-step cost, every 10 ms.
         reach_time: simulated time [s] of the first step whose cost is at most
             :data:`~rrc_opt.control.runner.REACH_COST` (0.02); None when no step was.
+        status: ``"ok"``, or ``"loop_error: <exception>"`` when the planner, the controller or a solver
+            failed mid-episode (the robot then held still to the end; the reward covers every step).
     """
 
     reward: float
@@ -110,6 +114,7 @@ class EpisodeResult:
     cost_trace: NDArray[np.float64] = field(default_factory=lambda: np.empty((0, 2)))
     reach_time: float | None = None
     planning_time: float = 0.0
+    status: str = "ok"
 
     @property
     def mean_cost(self) -> float:
@@ -155,17 +160,41 @@ def plan_and_execute(state: State, goal: Goal, *, options: EpisodeOptions | None
     else:
         raise InvalidInputError(f"platform must be a Platform of the {goal.obj.name} or one of {PLATFORMS}, "
                                 f"got {name!r}")
+    seed = options.plan.seed if options.noise_seed is None else options.noise_seed
+    if (options.randomise is not None or options.faults) and not isinstance(sim, MujocoScene):
+        raise InvalidInputError(f"randomise and faults need the MuJoCo platform, got {type(sim).__name__}")
+    scene = sim if isinstance(sim, MujocoScene) else None
+    if scene is not None and (options.randomise is not None or hasattr(scene, "_nominal_physics")):
+        world = None if options.randomise is None else options.randomise.sample(np.random.default_rng([seed, 1]))
+        apply_physics(scene, world)
+    if scene is not None and any(f.kind != "blackout" for f in options.faults):
+        sim = FaultyPlatform(scene, options.faults)
     model = observation_model(options.observation, goal.obj)
+    blackouts = [(f.time, f.time + f.duration) for f in options.faults if f.kind == "blackout"]
+    if blackouts and model.camera_rate == 0.0:
+        raise InvalidInputError("a blackout fault needs a camera observation model (EpisodeOptions.observation)")
     if not model.exact:
-        seed = options.plan.seed if options.observation_seed is None else options.observation_seed
         sim = ObservedPlatform(sim, model, seed)
+        sim.blackouts = blackouts
     sim.reset(state.q, state.dq, state.object_pose)
     planner = planner_for(goal.obj)
     if options.plan.mode != "rrt_only":
         planner.prepare(options.plan)  # the one-off CasADi builds stay off the simulated clock
     runner = EpisodeRunner(sim, goal, options, planner)
-    with contextlib.suppress(EpisodeOver):
-        runner.run()
+    status = "ok"
+    try:
+        with contextlib.suppress(EpisodeOver):
+            runner.run()
+    except Exception as exc:
+        # A planner, controller or solver failure mid-episode: the robot holds still to the end, and the
+        # result says so (its reward still covers every step).
+        status = f"loop_error: {type(exc).__name__}: {exc}"
+        logger.exception("episode loop failed at t=%.3f s; holding still", runner.steps * runner.dt)
+        runner.log(f"loop error ({type(exc).__name__}); holding still to the end", final=True)
+        runner.hold_still()
+    finally:
+        if scene is not None and options.randomise is not None:
+            apply_physics(scene, None)  # the scene as built again
     runner.log("episode over", final=True)
     pose = sim.true_object_pose()
     total = time.perf_counter() - t0
@@ -181,4 +210,5 @@ def plan_and_execute(state: State, goal: Goal, *, options: EpisodeOptions | None
         cost_trace=np.array(runner.trace).reshape(-1, 2),
         reach_time=None if runner.reach_step is None else runner.reach_step * runner.dt,
         planning_time=runner.planning_time,
+        status=status,
     )

@@ -12,6 +12,7 @@ from ..errors import InvalidInputError
 from ..model.mujoco_scene import SceneOptions
 from ..model.objects import get_object
 from ..model.observation import PROFILES, ObservationModel
+from ..model.perturb import Fault, Randomisation
 from ..model.platform import PLATFORMS
 from ..planning import PlanOptions
 from ..traj.timing import TimingOptions
@@ -98,7 +99,12 @@ class EpisodeOptions:
             :data:`~rrc_opt.model.observation.PROFILES`) or ``"tracker"`` (the profile of the episode's
             object). Any but ``"exact"`` puts the platform behind an
             :class:`~rrc_opt.model.observation.ObservedPlatform`; the reward keeps the true pose.
-        observation_seed: the seed of the observation noise (None: the plan options' seed).
+        noise_seed: the seed of the observation noise and of the randomised world (None: the plan options'
+            seed).
+        randomise: a :class:`~rrc_opt.model.perturb.Randomisation` of the MuJoCo scene's physics, drawn per
+            episode (True: the default ranges; None or False: the scene as built).
+        faults: :class:`~rrc_opt.model.perturb.Fault` s injected (on the MuJoCo scene; a ``blackout`` needs a
+            camera ``observation``), or mappings of their fields.
         min_pose_confidence: tip adjustments only on a pose whose confidence (``Platform.pose_confidence``) is
             at least this.
         stop_at: end the episode early at the first event whose text starts with this (None: run the
@@ -133,7 +139,9 @@ class EpisodeOptions:
     scene: SceneOptions = field(default_factory=SceneOptions)
     platform: str = "mujoco"
     observation: str | ObservationModel = "exact"
-    observation_seed: int | None = None
+    noise_seed: int | None = None
+    randomise: Randomisation | None = None
+    faults: tuple[Fault, ...] = ()
     min_pose_confidence: float = 0.5
     stop_at: str | None = None
 
@@ -160,7 +168,7 @@ class EpisodeOptions:
             tip_rotation_gain=fraction, max_plans=partial(integer, low=1), max_preliminary=integer,
             count_planning_time=flag, direct_first=_object_switch, timed_moves=_object_switch,
             platform=partial(choice, choices=PLATFORMS), observation=_observation,
-            observation_seed=_optional_integer, min_pose_confidence=fraction,
+            noise_seed=_optional_integer, randomise=_randomisation, faults=_faults, min_pose_confidence=fraction,
         )
         if self.stop_at is not None and not isinstance(self.stop_at, str):
             raise InvalidInputError(f"EpisodeOptions.stop_at must be a string or None, got {self.stop_at!r}")
@@ -174,6 +182,29 @@ def _observation(value: object, name: str) -> str | ObservationModel:
     if not isinstance(value, str) or value not in names:
         raise InvalidInputError(f"{name} must be an ObservationModel or one of {names}, got {value!r}")
     return value
+
+
+def _randomisation(value: object, name: str) -> Randomisation | None:
+    """None (or False), True (the default ranges), a Randomisation or a mapping of its fields."""
+    if value is None or value is False:
+        return None
+    if value is True:
+        return Randomisation()
+    if isinstance(value, Randomisation):
+        return value
+    if isinstance(value, dict):
+        try:
+            return Randomisation(**{k: tuple(v) if isinstance(v, list) else v for k, v in value.items()})
+        except TypeError as exc:
+            raise InvalidInputError(f"{name}: {exc}") from None
+    raise InvalidInputError(f"{name} must be None, a bool, a Randomisation or a mapping, got {value!r}")
+
+
+def _faults(value: object, name: str) -> tuple[Fault, ...]:
+    """A sequence of faults (or of mappings of their fields)."""
+    if not isinstance(value, (tuple, list)):
+        raise InvalidInputError(f"{name} must be a sequence of faults, got {value!r}")
+    return tuple(Fault.of(v) for v in value)
 
 
 def _optional_integer(value: object, name: str) -> int | None:

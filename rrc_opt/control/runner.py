@@ -6,6 +6,7 @@ and drops so far), so they stay methods of one class, and the module runs past 4
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import itertools
 import logging
@@ -459,6 +460,20 @@ class EpisodeRunner:
         sim.set_pd_gains(self._kp, self._kd)
         try:
             self._run()
+        finally:
+            sim.set_pd_gains(*gains)
+            self.sum_costs()
+
+    def hold_still(self) -> None:
+        """Hold the fingers where they are until the episode ends (after a failure of the loop)."""
+        sim = self.sim
+        gains = sim.pd_gains
+        sim.set_pd_gains(self._kp, self._kd)
+        q = sim.joint_positions().copy()
+        try:
+            with contextlib.suppress(EpisodeOver):
+                while True:
+                    self.step(q)
         finally:
             sim.set_pd_gains(*gains)
             self.sum_costs()

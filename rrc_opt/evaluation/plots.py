@@ -104,7 +104,7 @@ def plot_rewards(rows: Sequence[Row], path: str | pathlib.Path) -> pathlib.Path:
             labels = []
             for k, v in enumerate(variants):
                 mine = [r for r in cell if r["variant"] == v]
-                rewards = np.array([r["reward"] for r in mine if r["status"] == "ok"], dtype=float)
+                rewards = np.array([r["reward"] for r in mine if r["reward"] is not None], dtype=float)
                 errors = len(mine) - len(rewards)
                 labels.append(f"{v}\n{len(rewards)} ep." + (f", {errors} err." if errors else ""))
                 if len(rewards):
@@ -156,7 +156,7 @@ def cell_specs(rows: Sequence[Row], obj: str | None = None, level: int | None = 
     cell = [r for r in rows if r["object"] == o and int(r["level"]) == lv]
     names = _variants(cell)
     v = variant if variant is not None else names[0]
-    chosen = sorted((r for r in cell if r["variant"] == v and r["status"] == "ok"), key=lambda r: int(r["seed"]))
+    chosen = sorted((r for r in cell if r["variant"] == v and r["reward"] is not None), key=lambda r: int(r["seed"]))
     if not chosen:
         raise InvalidInputError(f"no episodes without error of variant {v!r} in ({o}, level {lv}); "
                                 f"variants there: {names}")

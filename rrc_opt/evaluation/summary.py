@@ -28,7 +28,8 @@ def _cells(rows: Sequence[Row]) -> dict[tuple[str, int, str], list[Row]]:
 def summarise(rows: Sequence[Row]) -> list[dict[str, Any]]:
     """One entry per (object, level, variant), sorted, over its rows without errors.
 
-    Entries: ``object``, ``level``, ``variant``, ``episodes`` (rows), ``errors``, ``reward_mean``,
+    Entries: ``object``, ``level``, ``variant``, ``episodes`` (rows), ``errors`` (rows without a reward),
+    ``loop_errors`` (episodes whose loop failed and held still to the end; their rewards count), ``reward_mean``,
     ``reward_std`` (sample standard deviation), ``reward_median``, ``final_within`` (share with final cost
     <= 0.02), ``reach_time_median`` [s] (episodes that never reach count as never: None when half or more
     never do), ``reached`` (share that reached at some time), ``drops_mean``, ``plans_mean``,
@@ -36,12 +37,13 @@ def summarise(rows: Sequence[Row]) -> list[dict[str, Any]]:
     [s]."""
     out = []
     for (obj, level, variant), cell in sorted(_cells(rows).items()):
-        ok = [r for r in cell if r["status"] == "ok"]
+        ok = [r for r in cell if r["reward"] is not None]  # "ok" and "loop_error" rows: the episode ran out
         rew = np.array([r["reward"] for r in ok], dtype=float)
         reach = np.array([math.inf if r["reach_time"] is None else r["reach_time"] for r in ok], dtype=float)
         med_reach = float(np.median(reach)) if len(ok) else math.inf
         out.append({
             "object": obj, "level": level, "variant": variant, "episodes": len(cell), "errors": len(cell) - len(ok),
+            "loop_errors": sum(r["status"] == "loop_error" for r in cell),
             "reward_mean": float(rew.mean()) if len(ok) else None,
             "reward_std": float(rew.std(ddof=1)) if len(ok) > 1 else None,
             "reward_median": float(np.median(rew)) if len(ok) else None,
@@ -65,7 +67,7 @@ def paired(rows: Sequence[Row], variant: str, baseline: str) -> list[dict[str, A
     """Per (object, level): the reward difference ``variant - baseline`` on the episodes both ran without
     error (same seeds): its mean, the standard error of the mean, and how many of the pairs it won."""
     by: dict[tuple[str, int, int, str], float] = {
-        (r["object"], r["level"], r["seed"], r["variant"]): r["reward"] for r in rows if r["status"] == "ok"}
+        (r["object"], r["level"], r["seed"], r["variant"]): r["reward"] for r in rows if r["reward"] is not None}
     out = []
     for obj, level in sorted({(r["object"], r["level"]) for r in rows}):
         d = np.array([by[(obj, level, s, variant)] - by[(obj, level, s, baseline)]
@@ -91,6 +93,8 @@ def summary_markdown(entries: Sequence[dict[str, Any]], command: str = "") -> st
               "|---|---|---|---|---|---|---|---|---|---|---|"]
     for e in entries:
         err = f" ({e['errors']} errors)" if e["errors"] else ""
+        if e.get("loop_errors"):
+            err += f" ({e['loop_errors']} held still after a loop error)"
         lines.append(
             f"| {e['object']} | {e['level']} | {e['variant']} | {e['episodes']}{err} | "
             f"{_f(e['reward_mean'], '.0f')} ± {_f(e['reward_std'], '.0f')} | {_f(e['reward_median'], '.0f')} | "

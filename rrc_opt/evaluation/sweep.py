@@ -48,6 +48,8 @@ ROW_FIELDS = ("object", "level", "seed", "variant", "options", "duration", "rewa
 overrides; ``reach_time`` the first simulated time [s] at which the cost was at most 0.02 (null: never);
 ``planning_time`` the simulated time [s] charged for planning; ``reward_bound`` the reward no motion within
 the limits can beat (:func:`~rrc_opt.evaluation.bounds.lower_bound`); ``wall_*`` wall times [s]; ``status``
+``"loop_error"`` when the loop failed mid-episode and held still to the end (the reward counts; ``error`` holds
+the exception), otherwise
 ``"ok"`` or ``"error"`` (then ``error`` holds the exception)."""
 WALL_FIELDS = ("wall_planning", "wall_simulation", "wall_total")
 """The fields that depend on the machine (everything else depends only on the episode)."""
@@ -143,7 +145,9 @@ def run_episode(spec: EpisodeSpec) -> Row:
                    initial_cost=evaluate_state(goal, state.object_pose), reach_time=res.reach_time, drops=res.drops,
                    plans=len(res.plans), steps=res.steps,
                    planning_time=res.planning_time, wall_planning=res.wall_time["planning"],
-                   wall_simulation=res.wall_time["simulation"], status="ok", error=None)
+                   wall_simulation=res.wall_time["simulation"],
+                   status="ok" if res.status == "ok" else "loop_error",
+                   error=None if res.status == "ok" else res.status.partition(": ")[2])
     except Exception as exc:  # the sweep records what went wrong and goes on
         logger.exception("episode %s failed", spec)
         row.update(reward=None, reward_bound=None, final_cost=None, initial_cost=None, reach_time=None, drops=None,

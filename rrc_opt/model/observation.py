@@ -350,6 +350,9 @@ class ObservedPlatform:
         inner: the platform.
         model: the observation model or a profile name (see :func:`observation_model`).
         seed: the seed of the noise; :meth:`reset` starts the noise over from it (or from the seed given there).
+
+    Attributes:
+        blackouts: ``(start, end)`` times [s]: no frame is taken between them (the cameras blocked).
     """
 
     def __init__(self, inner: Platform, model: ObservationModel | str, seed: object = 0) -> None:
@@ -366,6 +369,7 @@ class ObservedPlatform:
         self._delay = int(round(m.camera_delay / dt))
         self._long = int(np.argmax(inner.obj.size))
         self._robot: TriFinger | None = None
+        self.blackouts: list[tuple[float, float]] = []  # (start, end) [s]: no camera frame is taken
         self._noisy_joints = bool(m.noise_in_pd and (m.joint_position_noise or m.joint_velocity_noise))
         self.reset_noise(seed)
 
@@ -468,7 +472,8 @@ class ObservedPlatform:
     def _capture(self, step: int, position: Array, wxyz: Array, frame: tuple[Array, Array]) -> None:
         """A camera frame of the true pose (position, quaternion w, x, y, z) after ``step``."""
         m, rng = self.model, self._rng
-        if rng.random() < m.miss_probability:
+        t = step * self.timestep
+        if rng.random() < m.miss_probability or any(a <= t < b for a, b in self.blackouts):
             self._frames.append((step, np.zeros(3), np.eye(3), 0.0, frame))
             return
         R = quat_to_matrix(np.array([wxyz[1], wxyz[2], wxyz[3], wxyz[0]]))
