@@ -69,7 +69,16 @@ def _run(args: argparse.Namespace) -> int:
 
 def _eval(args: argparse.Namespace) -> int:
     from .errors import InvalidInputError
-    from .evaluation import ABLATIONS, VARIANTS, load_variants, parse_override, run_sweep, sweep_specs, write_summary
+    from .evaluation import (
+        ABLATIONS,
+        ROBUSTNESS,
+        VARIANTS,
+        load_variants,
+        parse_override,
+        run_sweep,
+        sweep_specs,
+        write_summary,
+    )
 
     known = dict(VARIANTS)
     if args.variants_file:
@@ -77,9 +86,12 @@ def _eval(args: argparse.Namespace) -> int:
     names = [v for v in args.variants.split(",") if v] if args.variants else ["default"]
     if names == ["ablations"]:
         names = list(ABLATIONS)
+    elif names == ["robustness"]:
+        names = list(ROBUSTNESS)
     unknown = [n for n in names if n not in known]
     if unknown:
-        raise InvalidInputError(f"unknown variant(s) {unknown}; known: {', '.join(known)} (or 'ablations')")
+        raise InvalidInputError(f"unknown variant(s) {unknown}; known: {', '.join(known)} "
+                                "(or 'ablations', 'robustness')")
     common = dict(parse_override(text) for text in args.set)
     if args.platform is not None:
         common["platform"] = args.platform
@@ -200,7 +212,7 @@ def main(argv: list[str] | None = None) -> int:
     ev.add_argument("--episodes", type=int, default=20, help="episodes per object, level and variant")
     ev.add_argument("--first", type=int, default=0, help="index of the first episode of each cell")
     ev.add_argument("--duration", type=float, default=120.0, help="episode length [s] of simulated time")
-    ev.add_argument("--variants", default="", help="comma-separated variant names, or 'ablations'")
+    ev.add_argument("--variants", default="", help="comma-separated variant names, 'ablations' or 'robustness'")
     ev.add_argument("--variants-file", help="a TOML or JSON file of named variants")
     ev.add_argument("--set", action="append", default=[], metavar="PATH=VALUE",
                     help="an option override for every variant, e.g. plan.mode=rrt_only (repeatable)")

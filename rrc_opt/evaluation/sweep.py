@@ -97,7 +97,7 @@ def sweep_specs(objects: Sequence[str], levels: Sequence[int], episodes: int,
         raise InvalidInputError("at least one variant is needed")
     specs = [EpisodeSpec(o, int(lv), i, name, tuple(sorted(ov.items())), float(duration), base_seed)
              for o in objects for lv in levels for name, ov in variants.items() for i in range(first, first + episodes)]
-    for spec in {(s.variant, s.overrides): s for s in specs}.values():
+    for spec in {(s.variant, json.dumps(s.overrides, sort_keys=True)): s for s in specs}.values():
         spec.options()  # raises on a bad override
     return specs
 

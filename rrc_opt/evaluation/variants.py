@@ -18,7 +18,7 @@ from typing import Any
 from ..control.options import EpisodeOptions
 from ..errors import InvalidInputError
 
-__all__ = ["VARIANTS", "ABLATIONS", "apply_overrides", "parse_override", "load_variants"]
+__all__ = ["VARIANTS", "ABLATIONS", "ROBUSTNESS", "apply_overrides", "parse_override", "load_variants"]
 
 VARIANTS: dict[str, dict[str, Any]] = {
     "default": {},
@@ -33,6 +33,18 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "rrt_then_opt": {"plan.mode": "rrt_then_opt"},
     "smooth_timing": {"plan.timing.profile": "smooth"},
     "feedback": {"control.kp_pos": 20.0, "control.kd_pos": 0.5, "control.kp_rot": 0.05, "control.kd_rot": 0.002},
+    # Robustness: the object's pose through a camera model of its own profile (10 Hz, 90 ms late, noisy), the
+    # joints noisy; with the world randomised per episode; the exact world with faults injected.
+    "tracker": {"observation": "tracker"},
+    "tracker+random": {"observation": "tracker", "randomise": True},
+    "faults": {"faults": [{"kind": "block", "time": 1.0, "duration": 0.5, "finger": 1},
+                          {"kind": "knock", "time": 3.0, "size": 0.3},
+                          {"kind": "drop", "time": 6.0, "size": 0.5}]},
+    "tracker+random+faults": {"observation": "tracker", "randomise": True,
+                              "faults": [{"kind": "block", "time": 1.0, "duration": 0.5, "finger": 1},
+                                         {"kind": "blackout", "time": 2.0, "duration": 1.0},
+                                         {"kind": "knock", "time": 3.0, "size": 0.3},
+                                         {"kind": "drop", "time": 6.0, "size": 0.5}]},
     # The same episodes on the organisers' simulator (trifinger_simulation, PyBullet; pip install rrc-opt[pybullet]).
     "pybullet": {"platform": "pybullet"},
 }
@@ -42,6 +54,12 @@ ABLATIONS = ("pd", "pd+tips", "pd+force", "full", "rrt_only", "rrt_then_opt", "s
 """The ablation table's variants: the paper's rows (PD tracking only, + tip adjustment, + force control,
 the full system) and rrc_opt's (raw RRT paths, RRT then optimisation, the smooth timing profile, object-pose
 feedback on)."""
+
+
+ROBUSTNESS = ("default", "tracker", "tracker+random", "faults", "tracker+random+faults")
+"""The robustness table's variants: exact observation, the object's camera profile, that with the world
+randomised, the exact world with faults (a finger blocked at 1 s for 0.5 s, a knock at 3 s, a drop at 6 s),
+and everything at once (with a camera blackout from 2 s to 3 s)."""
 
 
 def parse_override(text: str) -> tuple[str, Any]:
