@@ -14,9 +14,11 @@ import pytest
 from fuzz_inputs import FUZZ, OBJ, Arg, calls, check_call, values
 from hypothesis import given
 
-from rrc_opt import Pose, TriFinger
+from rrc_opt import CUBE, Pose, TriFinger
+from rrc_opt.geometry import quat_to_matrix
 from rrc_opt.model.collision import CollisionModel
 from rrc_opt.model.mujoco_scene import MujocoScene, SceneOptions, build_scene
+from rrc_opt.model.observation import PoseFilter
 
 JOINTS = fz.vector((9,), -3.0, 3.0)
 DEFAULT_Q = TriFinger.load().default_q
@@ -131,3 +133,30 @@ def test_scene_pd_gains(args, scene):
 def test_scene_options(args):
     failed, opts = check_call(SceneOptions, args)
     assert failed or isinstance(opts, SceneOptions)
+
+
+def _rotation(rng):
+    q = fz.unit_quaternion(rng)
+    return quat_to_matrix(q / np.linalg.norm(q)).tolist()
+
+
+def _not_a_rotation(rng):
+    return rng.choice([np.eye(3) * 2.0, -np.eye(3), np.zeros((3, 3)), fz.bad_array((3, 3))(rng)])
+
+
+@pytest.fixture(scope="module")
+def pose_filter():
+    return PoseFilter(CUBE)
+
+
+@FUZZ
+@given(args=calls({"position": fz.vector((3,), -0.3, 0.3), "rotation": Arg(_rotation, _not_a_rotation),
+                   "t": Arg(fz.floats_in(0.0, 100.0), values([math.nan, math.inf, "1", None, True])),
+                   "confidence": fz.number(0.0, 1.0, cap=1.0)}))
+def test_pose_filter_update(pose_filter, args):
+    pose_filter.reset(Pose([0.0, 0.0, 0.1]), 0.0)
+    failed, _ = check_call(pose_filter.update, args)
+    p, R = pose_filter.world()
+    assert np.all(np.isfinite(p)) and np.allclose(R @ R.T, np.eye(3), atol=1e-9)
+    if failed:  # a refused frame changes nothing
+        assert np.array_equal(p, [0.0, 0.0, 0.1]) and np.array_equal(R, np.eye(3)) and pose_filter.confidence == 1.0

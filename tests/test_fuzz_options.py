@@ -17,6 +17,8 @@ from rrc_opt.control.controller import ControlOptions, ObjectReference
 from rrc_opt.control.options import EpisodeOptions
 from rrc_opt.grasp.sampler import GraspOptions
 from rrc_opt.model.mujoco_scene import SceneOptions
+from rrc_opt.model.observation import FilterOptions, ObservationModel
+from rrc_opt.model.perturb import FAULT_KINDS, Fault, Randomisation
 from rrc_opt.model.platform import PLATFORMS
 from rrc_opt.planning import MODES, REGRASP, PlanOptions
 from rrc_opt.traj.optimize import MAX_KNOTS, OptOptions
@@ -151,9 +153,70 @@ OBJECT_SWITCH = Arg(values([True, False, np.True_, (), ("cube",), ("cube", "cubo
     "centre_radius": fz.optional(fz.number(0.0, 0.2)), "align_tolerance": fz.optional(fz.number(0.0, 1.0)),
     "tip_gain": fraction(), "tip_rotation_gain": fraction(), "max_plans": fz.integer(1, 20),
     "max_preliminary": fz.integer(0, 10), "count_planning_time": fz.flag(), "platform": fz.choice(PLATFORMS),
+    "observation": Arg(either(values(["exact", "cube", "cuboid", "tracker"]), values([ObservationModel()])),
+                       values(["camera", "Cube", None, 1, True, ObservationModel, FilterOptions()])),
+    "noise_seed": fz.optional(fz.integer(0, 2**31)), "min_pose_confidence": fraction(),
+    "randomise": Arg(values([None, True, False, Randomisation(), {"mass": (0.9, 1.1)}, {"size": [0.0, 0.001]}]),
+                     values([1, "yes", {"mass": (1.1, 0.9)}, {"weight": (1, 2)}, {"friction": (-1.0, 1.0)},
+                             {"mass": 1.0}])),
+    "faults": Arg(values([(), [], (Fault("knock", 1.0),), [{"kind": "drop", "time": 2.0, "size": 0.1}]]),
+                  values([Fault("knock", 1.0), "knock", ({"kind": "knock"},), ({"kind": "push", "time": 1.0},),
+                          [{"kind": "block", "time": 1.0, "finger": 3}], None, ({"time": 1.0},)])),
     "stop_at": Arg(either(values([None, "plan", "episode over"]), fz.text), values([1, b"plan", True, ["plan"]]))}))
 def test_episode_options(args):
     check_options(EpisodeOptions, args)
+
+
+@FUZZ
+@given(args=calls({}, {
+    "camera_rate": fz.number(0.0, 100.0, cap=1000.0), "camera_delay": fz.number(0.0, 0.5),
+    **{name: fz.number(0.0, 0.01) for name in ("position_noise", "joint_position_noise", "joint_velocity_noise",
+                                              "torque_noise")},
+    "orientation_noise": fz.number(0.0, 0.5, cap=math.pi), "roll_noise": fz.number(0.0, 0.5, cap=math.pi),
+    "miss_probability": fraction(), "flip_probability": fraction(), "noise_in_pd": fz.flag(),
+    "filter": fz.instance_of(values([FilterOptions()]))}))
+def test_observation_model(args):
+    check_options(ObservationModel, args)
+
+
+@FUZZ
+@given(args=calls({}, {
+    "moving_gain": share(), "max_average": fz.integer(1, 100), "rest_position": positive(0.01),
+    "rest_angle": positive(0.5), "jump_position": positive(0.1), "jump_angle": positive(1.0),
+    "min_confidence": fraction(), "confidence_decay": fraction(), "floor_height": fz.number(0.0, 0.01),
+    "floor_tilt": fz.number(0.0, 0.5)}))
+def test_filter_options(args):
+    check_options(FilterOptions, args)
+
+
+@FUZZ
+@given(args=calls({"kind": fz.choice(FAULT_KINDS), "time": fz.number(0.0, 120.0)}, {
+    "duration": fz.number(0.0, 5.0), "size": fz.number(0.0, 2.0), "finger": fz.integer(0, 2, cap=2)}))
+def test_fault(args):
+    check_options(Fault, args)
+
+
+def _range(low, high):
+    """A (low, high) pair within [low, high]; bad: reversed pairs, wrong lengths, junk inside."""
+    def good(rng):
+        a, b = sorted(rng.uniform(low, high) for _ in range(2))
+        return (a, b) if rng.random() < 0.7 else [a, b]
+
+    def bad(rng):
+        a, b = sorted(rng.uniform(low, high) for _ in range(2))
+        return rng.choice([(b + 1.0, a), (a,), (a, b, b), (math.nan, b), ("0.9", b), a, None, (True, b)])
+
+    return Arg(good, bad)
+
+
+@FUZZ
+@given(args=calls({}, {"mass": _range(0.5, 1.5), "friction": _range(0.5, 1.5), "size": _range(-0.001, 0.001),
+                       "torque_gain": _range(0.8, 1.2), "joint_damping": _range(0.1, 3.0)}))
+def test_randomisation(args):
+    failed, r = check_call(Randomisation, args)
+    if not failed:
+        world = r.sample(np.random.default_rng(0))
+        assert all(getattr(r, k)[0] <= v <= getattr(r, k)[1] for k, v in world.items())
 
 
 @FUZZ

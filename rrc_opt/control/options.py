@@ -195,7 +195,7 @@ def _randomisation(value: object, name: str) -> Randomisation | None:
     if isinstance(value, dict):
         try:
             return Randomisation(**{k: tuple(v) if isinstance(v, list) else v for k, v in value.items()})
-        except TypeError as exc:
+        except (TypeError, InvalidInputError) as exc:
             raise InvalidInputError(f"{name}: {exc}") from None
     raise InvalidInputError(f"{name} must be None, a bool, a Randomisation or a mapping, got {value!r}")
 
@@ -204,7 +204,10 @@ def _faults(value: object, name: str) -> tuple[Fault, ...]:
     """A sequence of faults (or of mappings of their fields)."""
     if not isinstance(value, (tuple, list)):
         raise InvalidInputError(f"{name} must be a sequence of faults, got {value!r}")
-    return tuple(Fault.of(v) for v in value)
+    try:
+        return tuple(Fault.of(v) for v in value)
+    except InvalidInputError as exc:
+        raise InvalidInputError(f"{name}: {exc}") from None
 
 
 def _optional_integer(value: object, name: str) -> int | None:

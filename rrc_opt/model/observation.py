@@ -34,7 +34,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
-from .._checks import as_rng, check_fields, flag, instance, integer, number
+from .._checks import as_array, as_mask, as_rng, check_fields, flag, instance, integer, number
 from ..errors import InvalidInputError
 from ..geometry import Pose, matrix_to_quat, quat_to_matrix
 from .objects import ObjectSpec
@@ -211,6 +211,21 @@ def _blend(Ra: Array, Rb: Array, t: float) -> Array:
     return _rotvec_matrix(t * _rotvec(Rb @ Ra.T)) @ Ra
 
 
+def _rotation(value: ArrayLike, name: str) -> Array:
+    """``value`` as a (3, 3) rotation matrix (orthonormal to 1e-6, determinant +1)."""
+    R = as_array(value, (3, 3), name)
+    if not (np.allclose(R @ R.T, np.eye(3), atol=1e-6) and np.linalg.det(R) > 0.0):
+        raise InvalidInputError(f"{name} must be a rotation matrix, got {R.tolist()}")
+    return R
+
+
+def _frame(value: object) -> tuple[Array, Array]:
+    """``value`` as a reference frame: (origin (3,), rotation (3, 3))."""
+    if not (isinstance(value, (tuple, list)) and len(value) == 2):
+        raise InvalidInputError(f"frame must be a pair (origin (3,), rotation (3, 3)), got {value!r}")
+    return as_array(value[0], (3,), "frame origin").copy(), _rotation(value[1], "frame rotation").copy()
+
+
 def _hand_frame(tips: Array, active: NDArray[np.bool_]) -> tuple[Array, Array]:
     """(origin (3,), rotation (3, 3)) of a frame fixed to the active fingertips (3, 3) [m]: the origin at their
     centroid, the first axis towards the first active tip; with three, the third normal to their plane; with
@@ -248,6 +263,9 @@ class PoseFilter:
 
     def reset(self, pose: Pose, t: float, confidence: float = 1.0) -> None:
         """Start from ``pose`` (world frame, the object free) taken at ``t`` [s]."""
+        instance(pose, "pose", Pose)
+        t = number(t, "t [s]", low=-math.inf)
+        confidence = number(confidence, "confidence", high=1.0)
         self.frame = (np.zeros(3), np.eye(3))  # the reference frame: origin, rotation
         self.held = False
         self.position = np.array(pose.position, dtype=float)  # the estimate, in the reference frame
@@ -273,8 +291,8 @@ class PoseFilter:
         """Move the reference frame to ``frame`` (origin (3,), rotation (3, 3)) with the estimate where it is in
         the world; ``held``: whether the frame is the fingertips' (a frame of the world otherwise)."""
         p, R = self.world()
-        o, F = frame
-        self.frame = (np.array(o, dtype=float), np.array(F, dtype=float))
+        o, F = _frame(frame)
+        self.frame = (o, F)
         self.position, self.rotation = F.T @ (p - o), F.T @ R
         if held != self.held:
             self.n_rest = 1
@@ -297,12 +315,15 @@ class PoseFilter:
         ``t`` [s] with the reference frame at ``frame`` (default: where it is now), with the tracker's
         ``confidence``."""
         o = self.options
+        confidence = number(confidence, "confidence", high=1.0)
+        t = number(t, "t [s]", low=-math.inf)
+        org, F = self.frame if frame is None else _frame(frame)
+        position, rotation = as_array(position, (3,), "position"), _rotation(rotation, "rotation")
         if confidence < o.min_confidence:
             self.confidence *= o.confidence_decay
             return
-        org, F = self.frame if frame is None else frame
-        p = F.T @ (np.asarray(position, dtype=float) - org)
-        R = self.fold(F.T @ np.asarray(rotation, dtype=float))
+        p = F.T @ (position - org)
+        R = self.fold(F.T @ rotation)
         dp, da = float(np.linalg.norm(p - self.position)), _angle(R, self.rotation)
         if dp > o.jump_position or da > o.jump_angle:
             pending = self._pending
@@ -415,7 +436,7 @@ class ObservedPlatform:
         """The fingertips ``active`` (3,) bool hold the object from now on (None: none does): the estimate is
         kept in a frame fixed to them (see :class:`PoseFilter`), and the frames in flight are dropped (they
         were taken in the other frame)."""
-        mask = None if active is None else np.asarray(active, dtype=bool).reshape(3)
+        mask = None if active is None else as_mask(active, 3, "active")
         if mask is not None and not mask.any():
             mask = None
         self._active = mask
