@@ -30,13 +30,14 @@ import math
 from dataclasses import dataclass, field
 from functools import partial
 
+import mujoco  # type: ignore[import-untyped]  # the MuJoCo bindings ship no type information
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
 from .._checks import as_array, as_mask, as_rng, check_fields, flag, instance, integer, number
 from ..errors import InvalidInputError
-from ..geometry import Pose, matrix_to_quat, quat_to_matrix
+from ..geometry import Pose, quat_to_matrix
 from .objects import ObjectSpec
 from .platform import Platform
 from .trifinger import TriFinger
@@ -226,24 +227,31 @@ def _frame(value: object) -> tuple[Array, Array]:
     return as_array(value[0], (3,), "frame origin").copy(), _rotation(value[1], "frame rotation").copy()
 
 
+def _cross(a: Array, b: Array) -> Array:
+    """The cross product of two (3,) vectors (np.cross costs ten times more on one pair)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
 def _hand_frame(tips: Array, active: NDArray[np.bool_]) -> tuple[Array, Array]:
     """(origin (3,), rotation (3, 3)) of a frame fixed to the active fingertips (3, 3) [m]: the origin at their
     centroid, the first axis towards the first active tip; with three, the third normal to their plane; with
     two, the third as near the vertical as the first axis allows; with one, the world's axes."""
     P = tips[active]
-    o = P.mean(axis=0)
+    o = P.sum(axis=0) / len(P)
     if len(P) < 2:
         return o, np.eye(3)
     x = P[0] - o
-    x /= max(float(np.linalg.norm(x)), 1e-12)
-    up = np.cross(P[1] - P[0], P[2] - P[0]) if len(P) == 3 else np.array([0.0, 0.0, 1.0])
+    x /= max(math.sqrt(float(x @ x)), 1e-12)
+    up = _cross(P[1] - P[0], P[2] - P[0]) if len(P) == 3 else np.array([0.0, 0.0, 1.0])
     z = up - (up @ x) * x
-    n = float(np.linalg.norm(z))
+    n = math.sqrt(float(z @ z))
     if n < 1e-9:
         z = np.array([0.0, 1.0, 0.0]) - x[1] * x
-        n = float(np.linalg.norm(z))
+        n = math.sqrt(float(z @ z))
     z /= n
-    return o, np.column_stack([x, np.cross(z, x), z])
+    R = np.empty((3, 3))
+    R[:, 0], R[:, 1], R[:, 2] = x, _cross(z, x), z
+    return o, R
 
 
 class PoseFilter:
@@ -279,7 +287,9 @@ class PoseFilter:
     def pose(self) -> Pose:
         """The estimate in the world frame."""
         p, R = self.world()
-        return Pose(p, matrix_to_quat(R))
+        wxyz = np.empty(4)
+        mujoco.mju_mat2Quat(wxyz, R.ravel())  # unit, as scipy's; a few us instead of tens
+        return Pose.unchecked(p, np.array([wxyz[1], wxyz[2], wxyz[3], wxyz[0]]))
 
     def world(self, frame: tuple[Array, Array] | None = None) -> tuple[Array, Array]:
         """The estimate in the world frame (position (3,), rotation (3, 3)), with the reference frame at
@@ -314,11 +324,15 @@ class PoseFilter:
         """Take in a frame: position (3,) [m] and orientation ``rotation`` (3, 3) in the world, captured at
         ``t`` [s] with the reference frame at ``frame`` (default: where it is now), with the tracker's
         ``confidence``."""
+        self.update_unchecked(as_array(position, (3,), "position"), _rotation(rotation, "rotation"),
+                              number(t, "t [s]", low=-math.inf), number(confidence, "confidence", high=1.0),
+                              None if frame is None else _frame(frame))
+
+    def update_unchecked(self, position: Array, rotation: Array, t: float, confidence: float,
+                         frame: tuple[Array, Array] | None = None) -> None:
+        """:meth:`update` of checked arguments (float64 arrays, a rotation matrix, a confidence in [0, 1])."""
         o = self.options
-        confidence = number(confidence, "confidence", high=1.0)
-        t = number(t, "t [s]", low=-math.inf)
-        org, F = self.frame if frame is None else _frame(frame)
-        position, rotation = as_array(position, (3,), "position"), _rotation(rotation, "rotation")
+        org, F = self.frame if frame is None else frame
         if confidence < o.min_confidence:
             self.confidence *= o.confidence_decay
             return
@@ -449,7 +463,7 @@ class ObservedPlatform:
             return np.zeros(3), np.eye(3)
         if self._robot is None:
             self._robot = TriFinger.load()
-        tips = self._robot.fingertip_positions_batch(self.joint_positions()[None])[0]
+        tips = self._robot.fingertip_positions(self.joint_positions())
         return _hand_frame(tips, self._active)
 
     def advance(self, n: int, increment: NDArray[np.float64] | None, poses: NDArray[np.float64]) -> None:
@@ -485,9 +499,11 @@ class ObservedPlatform:
         frames, dt = self._frames, self.timestep
         while frames and frames[0][0] + self._delay <= s1:
             step, p, R, c, f = frames.pop(0)
-            self.filter.update(p, R, step * dt, c, f)
+            self.filter.update_unchecked(p, R, step * dt, c, f)
         after = self.filter.world()
-        v = np.concatenate([(after[0] - before[0]) / (n * dt), _rotvec(after[1] @ before[1].T) / (n * dt)])
+        D = after[1] @ before[1].T  # a small turn: its rotation vector is the skew part of D
+        v = np.array([*(after[0] - before[0]), (D[2, 1] - D[1, 2]) / 2, (D[0, 2] - D[2, 0]) / 2,
+                      (D[1, 0] - D[0, 1]) / 2]) / (n * dt)
         self._velocity += 0.2 * (v - self._velocity)  # low-passed: the estimate moves in steps
 
     def _capture(self, step: int, position: Array, wxyz: Array, frame: tuple[Array, Array]) -> None:
