@@ -18,7 +18,8 @@ from rrc_opt import CUBE, Pose, TriFinger
 from rrc_opt.geometry import quat_to_matrix
 from rrc_opt.model.collision import CollisionModel
 from rrc_opt.model.mujoco_scene import MujocoScene, SceneOptions, build_scene
-from rrc_opt.model.observation import PoseFilter
+from rrc_opt.model.observation import FilterOptions, ObservationModel, ObservedPlatform, PoseFilter
+from rrc_opt.model.perturb import Fault
 
 JOINTS = fz.vector((9,), -3.0, 3.0)
 DEFAULT_Q = TriFinger.load().default_q
@@ -160,3 +161,41 @@ def test_pose_filter_update(pose_filter, args):
     assert np.all(np.isfinite(p)) and np.allclose(R @ R.T, np.eye(3), atol=1e-9)
     if failed:  # a refused frame changes nothing
         assert np.array_equal(p, [0.0, 0.0, 0.1]) and np.array_equal(R, np.eye(3)) and pose_filter.confidence == 1.0
+
+
+@FUZZ
+@given(args=calls({"inner": Arg(values(["scene"]), values([None, "mujoco", 1, object()])),
+                   "model": Arg(values(["exact", "cube", "cuboid", "tracker", ObservationModel(camera_rate=5.0)]),
+                                values(["camera", None, 3, "Tracker", FilterOptions()]))},
+                  {"seed": Arg(values([0, 7, 2**31, np.int64(3)]), values([-1, 1.5, "0", None, True]))}))
+def test_observed_platform(args, scene):
+    args = {k: ((scene if v == "scene" else v), bad) for k, (v, bad) in args.items()}
+    failed, sim = check_call(ObservedPlatform, args, aliases={"model": ("observation",), "seed": ("rng",)})
+    if not failed:
+        sim.reset(DEFAULT_Q)
+        assert sim.object_pose().position.shape == (3,) and sim.joint_positions().shape == (9,)
+        assert 0.0 <= sim.pose_confidence <= 1.0
+
+
+@FUZZ
+@given(args=calls({"active": Arg(values([None, [True, True, True], np.array([1, 0, 1], dtype=bool), (False,) * 3]),
+                                 values([[True, True], "all", [1.5, 0, 0], 3]))}))
+def test_observed_platform_grasped(args, observed):
+    check_call(observed.grasped, args)
+
+
+@pytest.fixture(scope="module")
+def observed(scene):
+    sim = ObservedPlatform(scene, "cube", seed=0)
+    sim.reset(DEFAULT_Q)
+    return sim
+
+
+@FUZZ
+@given(args=calls({"value": Arg(values([Fault("knock", 1.0), {"kind": "drop", "time": 0.5},
+                                        {"kind": "block", "time": 2.0, "finger": 2, "duration": 0.1}]),
+                                values([None, "knock", ("knock", 1.0), {"kind": "knock"}, {"kind": 1, "time": 1.0},
+                                        {"kind": "knock", "time": 1.0, "force": 2.0}]))}))
+def test_fault_of(args):
+    failed, fault = check_call(Fault.of, args, aliases={"value": ("fault", "Fault")})
+    assert failed or isinstance(fault, Fault)
