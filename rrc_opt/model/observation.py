@@ -467,7 +467,8 @@ class ObservedPlatform:
         return _hand_frame(tips, self._active)
 
     def advance(self, n: int, increment: NDArray[np.float64] | None, poses: NDArray[np.float64]) -> None:
-        """``n`` steps of the platform (see :meth:`Platform.advance`). With joint noise, one step at a time: the
+        """``n`` steps of the platform (see :meth:`Platform.advance`), the camera's frames taken at their steps
+        and given to the filter when their delay is over. With ``noise_in_pd``, one step at a time: the
         sensors' noise is drawn afresh for every step (1 kHz, as the encoders are read) and the joint PD
         responds to it; the loop reads the last step's."""
         before = self.filter.world()
