@@ -82,6 +82,11 @@ class EpisodeOptions:
             README's figures).
         carry_height: a goal on the floor (level 1, and move-to-centre) is planned this much [m] higher; the
             object is then lowered onto the floor and released (0: plan along the floor).
+        place_adjust_time: before an object carried to a goal on the floor is lowered, the tips are adjusted
+            towards the point above the goal for at most this long [s] (0: lowered at once), until the pose
+            seen lies within ``place_tolerance`` [m] of it: what the carry missed is made up in the air, not
+            left on the floor.
+        place_tolerance: [m], see ``place_adjust_time``.
         control_period: period [s] of the controller, at most :data:`MAX_CONTROL_PERIOD` (a multiple of the
             simulation step, rounded to the nearest; at least one step): the inverse dynamics, the fingertip
             forces and the joint set point are computed once per period, while the joint PD law runs in the
@@ -132,6 +137,8 @@ class EpisodeOptions:
     centre_radius: float | None = 0.06
     align_tolerance: float | None = 0.05
     carry_height: float = 0.015
+    place_adjust_time: float = 1.0
+    place_tolerance: float = 0.003
     max_preliminary: int = 5
     direct_first: bool | tuple[str, ...] = ("cube",)
     direct_tolerance: float = 0.05
@@ -163,7 +170,8 @@ class EpisodeOptions:
             control_period=partial(number, strict=True, high=MAX_CONTROL_PERIOD),
             **dict.fromkeys(("duration", "approach_time", "grasp_ramp", "drop_distance", "settle_time"), positive),
             **dict.fromkeys(("approach_clearance", "approach_lift", "tip_period", "carry_height", "tip_max_rotation",
-                             "contact_settle", "direct_tolerance"), number),
+                             "contact_settle", "direct_tolerance", "place_adjust_time",
+                             "place_tolerance"), number),
             centre_radius=optional_number, align_tolerance=optional_number, tip_gain=fraction,
             tip_rotation_gain=fraction, max_plans=partial(integer, low=1), max_preliminary=integer,
             count_planning_time=flag, direct_first=_object_switch, timed_moves=_object_switch,

@@ -320,26 +320,40 @@ class EpisodeRunner:
 
     def hold_at_goal(self, ex: _Executable) -> bool:
         """Hold until the episode ends, adjusting the tips; False when the object was dropped."""
+        return self.hold_adjusting(ex, self.goal.pose.position)[0]
+
+    def hold_adjusting(self, ex: _Executable, target: Array, max_time: float | None = None,
+                       tolerance: float = 0.0) -> tuple[bool, Array, Pose]:
+        """Hold the object, adjusting the tips towards ``target`` (3,) [m] (and at level 4 turning it towards
+        the goal's orientation) every ``tip_period``; until the episode ends or, with ``max_time`` [s], until
+        a pose taken after the last adjustment lies within ``tolerance`` [m] of ``target`` or the time is over.
+        Returns (False when the object was dropped, the tips' joint reference, the pose they hold the object
+        at)."""
         g = ex.grasp
         q_ref = ex.end_q
         held = Pose(*ex.end_pose)  # where the tips' reference holds the object
         period = max(1, int(round(self.o.tip_period / self.dt))) if self.o.tip_period > 0 else 0
         turn = self.o.tip_rotation_gain if self.goal.level == 4 else 0.0
         drop = self.o.drop_distance
+        end = None if max_time is None else self.steps + int(round(max_time / self.dt))
         i, adjust_at = 0, period
         sim, adjusted = self.sim, self.steps  # the step of the last change of the held pose
-        while True:
+        while end is None or self.steps < end:
             pose = self.step(q_ref, grasp=g, reference=ObjectReference(held) if self.feedback else None)
             i += self.k
             if round(sim.observed_at / self.dt) <= adjusted:  # a pose taken before that (a camera's is late)
                 continue
             d = pose.position - held.position
             if math.sqrt(d @ d) > drop:  # np.linalg.norm's numbers
-                return False
+                return False, q_ref, held
+            if end is not None:
+                e = target - pose.position
+                if math.sqrt(e @ e) <= tolerance:
+                    break
             if (period and i >= adjust_at and (self.o.tip_gain > 0 or turn > 0)
                     and sim.pose_confidence >= self.o.min_pose_confidence):
                 adjust_at += period
-                shift = self.o.tip_gain * (self.goal.pose.position - pose.position)
+                shift = self.o.tip_gain * (target - pose.position)
                 tips = self.robot.fingertip_positions(q_ref)
                 quat = held.orientation
                 if turn > 0:  # turn the tips about the object's centre
@@ -353,6 +367,7 @@ class EpisodeRunner:
                     q_ref = r.q
                     held = Pose(held.position + shift, quat)
                     adjusted = self.steps
+        return True, q_ref, held
 
     def goal_is_carried(self, goal: Goal) -> bool:
         return goal.level == 1 and self.o.carry_height > 0.0
@@ -365,14 +380,16 @@ class EpisodeRunner:
         p = goal.pose.position + [0.0, 0.0, self.o.carry_height]
         return Goal(Pose(p, goal.pose.orientation), 3, goal.obj)
 
-    def place(self, ex: _Executable, height: float) -> bool:
-        """Lower the held object by ``height`` [m] onto the floor; False when it was dropped."""
-        q = ex.end_q
+    def place(self, ex: _Executable, height: float, q: Array | None = None, held: Pose | None = None) -> bool:
+        """Lower the held object by ``height`` [m] onto the floor, from the tips' joint reference ``q`` holding
+        it at ``held`` (default: the trajectory's end); False when it was dropped."""
+        q = ex.end_q if q is None else q
+        start = ex.end_pose[0] if held is None else held.position
         tips = self.robot.fingertip_positions(q) - [0.0, 0.0, height]
         r = self.robot.ik(tips, seed=q, active=ex.grasp.active)
         if r.found:
             self.move(q, np.where(np.repeat(ex.grasp.active, 3), r.q, q), self.o.approach_time, ex.grasp, 1.0)
-        p_end = ex.end_pose[0] - [0.0, 0.0, height]
+        p_end = start - [0.0, 0.0, height]
         return bool(np.linalg.norm(self.sim.object_pose().position - p_end) <= self.o.drop_distance)
 
     def wait_released(self, goal: Goal) -> bool:
@@ -525,7 +542,12 @@ class EpisodeRunner:
                         self.set_down = True
                         continue
                 elif self.goal_is_carried(target):
-                    if self.place(ex, self.o.carry_height):
+                    kept, q_held, held = True, ex.end_q, Pose(*ex.end_pose)
+                    if not centring and self.o.place_adjust_time > 0.0:  # above the goal first, then down
+                        above = self.carried(target).pose.position
+                        kept, q_held, held = self.hold_adjusting(ex, above, self.o.place_adjust_time,
+                                                                 self.o.place_tolerance)
+                    if kept and self.place(ex, self.o.carry_height, q_held, held):
                         self.release(ex.grasp, q_home)
                         if centring:
                             continue
