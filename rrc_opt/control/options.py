@@ -83,9 +83,9 @@ class EpisodeOptions:
         carry_height: a goal on the floor (level 1, and move-to-centre) is planned this much [m] higher; the
             object is then lowered onto the floor and released (0: plan along the floor).
         place_adjust_time: before an object carried to a goal on the floor is lowered, the tips are adjusted
-            towards the point above the goal for at most this long [s] (0: lowered at once), until the pose
-            seen lies within ``place_tolerance`` [m] of it: what the carry missed is made up in the air, not
-            left on the floor.
+            horizontally towards the point above the goal for at most this long [s] (0: lowered at once),
+            until the pose seen lies within ``place_tolerance`` [m] of it horizontally: what the carry missed
+            is made up in the air, not left on the floor.
         place_tolerance: [m], see ``place_adjust_time``.
         control_period: period [s] of the controller, at most :data:`MAX_CONTROL_PERIOD` (a multiple of the
             simulation step, rounded to the nearest; at least one step): the inverse dynamics, the fingertip
@@ -172,7 +172,8 @@ class EpisodeOptions:
             **dict.fromkeys(("approach_clearance", "approach_lift", "tip_period", "carry_height", "tip_max_rotation",
                              "contact_settle", "direct_tolerance", "place_adjust_time",
                              "place_tolerance"), number),
-            centre_radius=optional_number, align_tolerance=optional_number, tip_gain=fraction,
+            centre_radius=optional_number, align_tolerance=optional_number,
+            tip_gain=fraction,
             tip_rotation_gain=fraction, max_plans=partial(integer, low=1), max_preliminary=integer,
             count_planning_time=flag, direct_first=_object_switch, timed_moves=_object_switch,
             platform=partial(choice, choices=PLATFORMS), observation=_observation,

@@ -323,12 +323,12 @@ class EpisodeRunner:
         return self.hold_adjusting(ex, self.goal.pose.position)[0]
 
     def hold_adjusting(self, ex: _Executable, target: Array, max_time: float | None = None,
-                       tolerance: float = 0.0) -> tuple[bool, Array, Pose]:
+                       tolerance: float = 0.0, horizontal: bool = False) -> tuple[bool, Array, Pose]:
         """Hold the object, adjusting the tips towards ``target`` (3,) [m] (and at level 4 turning it towards
         the goal's orientation) every ``tip_period``; until the episode ends or, with ``max_time`` [s], until
-        a pose taken after the last adjustment lies within ``tolerance`` [m] of ``target`` or the time is over.
-        Returns (False when the object was dropped, the tips' joint reference, the pose they hold the object
-        at)."""
+        a pose taken after the last adjustment lies within ``tolerance`` [m] of ``target`` or the time is over;
+        ``horizontal``: only the horizontal error counts and is corrected. Returns (False when the object was
+        dropped, the tips' joint reference, the pose they hold the object at)."""
         g = ex.grasp
         q_ref = ex.end_q
         held = Pose(*ex.end_pose)  # where the tips' reference holds the object
@@ -346,14 +346,15 @@ class EpisodeRunner:
             d = pose.position - held.position
             if math.sqrt(d @ d) > drop:  # np.linalg.norm's numbers
                 return False, q_ref, held
-            if end is not None:
-                e = target - pose.position
-                if math.sqrt(e @ e) <= tolerance:
-                    break
+            e = target - pose.position
+            if horizontal:
+                e[2] = 0.0
+            if end is not None and math.sqrt(e @ e) <= tolerance:
+                break
             if (period and i >= adjust_at and (self.o.tip_gain > 0 or turn > 0)
                     and sim.pose_confidence >= self.o.min_pose_confidence):
                 adjust_at += period
-                shift = self.o.tip_gain * (target - pose.position)
+                shift = self.o.tip_gain * e
                 tips = self.robot.fingertip_positions(q_ref)
                 quat = held.orientation
                 if turn > 0:  # turn the tips about the object's centre
@@ -546,7 +547,7 @@ class EpisodeRunner:
                     if not centring and self.o.place_adjust_time > 0.0:  # above the goal first, then down
                         above = self.carried(target).pose.position
                         kept, q_held, held = self.hold_adjusting(ex, above, self.o.place_adjust_time,
-                                                                 self.o.place_tolerance)
+                                                                 self.o.place_tolerance, horizontal=True)
                     if kept and self.place(ex, self.o.carry_height, q_held, held):
                         self.release(ex.grasp, q_home)
                         if centring:
