@@ -48,9 +48,8 @@ ROW_FIELDS = ("object", "level", "seed", "variant", "options", "duration", "rewa
 overrides; ``reach_time`` the first simulated time [s] at which the cost was at most 0.02 (null: never);
 ``planning_time`` the simulated time [s] charged for planning; ``reward_bound`` the reward no motion within
 the limits can beat (:func:`~rrc_opt.evaluation.bounds.lower_bound`); ``wall_*`` wall times [s]; ``status``
-``"loop_error"`` when the loop failed mid-episode and held still to the end (the reward counts; ``error`` holds
-the exception), otherwise
-``"ok"`` or ``"error"`` (then ``error`` holds the exception)."""
+``"ok"``, ``"loop_error"`` (the loop failed mid-episode and held still to the end: the reward counts, ``error``
+holds the exception) or ``"error"`` (the episode raised: no reward, ``error`` holds the exception)."""
 WALL_FIELDS = ("wall_planning", "wall_simulation", "wall_total")
 """The fields that depend on the machine (everything else depends only on the episode)."""
 
