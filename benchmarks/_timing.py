@@ -46,3 +46,28 @@ def print_table(rows: list[tuple], header: tuple) -> None:
     print("-" * len(line))
     for r in rows:
         print("  ".join(str(c).ljust(w) for c, w in zip(r, widths)))
+
+
+def run_cells(specs: list, name: str, jobs: int, script: str) -> tuple[list[dict], float, str, list[dict]]:
+    """Run the episodes ``specs`` through the sweep runner into ``results/episodes/<name>`` (resuming what is
+    there), printing each row as it comes and then the summary table: (rows, wall time [s], the command that
+    made them, the summary entries)."""
+    import sys
+
+    from rrc_opt.evaluation import run_sweep, summary_markdown, write_summary
+
+    out = RESULTS / "episodes" / name
+    t0 = time.perf_counter()
+    done = [0]
+
+    def progress(row: dict) -> None:
+        done[0] += 1
+        print(f"{done[0]}/{len(specs)} {row['object']} l{row['level']} #{row['seed']} {row['variant']}: "
+              f"{row['status']} reward {row['reward']} wall {row['wall_total']:.1f} s", flush=True)
+
+    rows = run_sweep(specs, out, jobs=jobs, resume=True, on_row=progress)
+    wall = time.perf_counter() - t0
+    command = f"python benchmarks/{script} " + " ".join(sys.argv[1:])
+    entries = write_summary(rows, out, command)
+    print(summary_markdown(entries, command))
+    return rows, wall, command, entries

@@ -15,13 +15,11 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
-import time
 
 import numpy as np
-from _timing import RESULTS, save
+from _timing import run_cells, save
 
-from rrc_opt.evaluation import ABLATIONS, VARIANTS, run_sweep, summary_markdown, sweep_specs, write_summary
+from rrc_opt.evaluation import ABLATIONS, VARIANTS, sweep_specs
 
 
 def main() -> None:
@@ -39,20 +37,7 @@ def main() -> None:
     specs = sweep_specs(args.objects.split(","), [int(v) for v in args.levels.split(",")], args.episodes, variants,
                         args.duration)
     name = args.name or args.variants.replace(",", "+")
-    out = RESULTS / "episodes" / name
-    t0 = time.perf_counter()
-    done = [0]
-
-    def progress(row: dict) -> None:
-        done[0] += 1
-        print(f"{done[0]}/{len(specs)} {row['object']} l{row['level']} #{row['seed']} {row['variant']}: "
-              f"{row['status']} reward {row['reward']} wall {row['wall_total']:.1f} s", flush=True)
-
-    rows = run_sweep(specs, out, jobs=args.jobs, resume=True, on_row=progress)
-    wall = time.perf_counter() - t0
-    command = "python benchmarks/bench_episode.py " + " ".join(sys.argv[1:])
-    entries = write_summary(rows, out, command)
-    print(summary_markdown(entries, command))
+    rows, wall, command, entries = run_cells(specs, name, args.jobs, "bench_episode.py")
     per_episode = float(np.median([r["wall_total"] for r in rows]))
     print(f"{len(rows)} episodes; wall time per episode median {per_episode:.1f} s; this run {wall:.0f} s with "
           f"{args.jobs} jobs")

@@ -26,14 +26,12 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import sys
-import time
 from typing import Any
 
 import numpy as np
-from _timing import RESULTS, save
+from _timing import run_cells, save
 
-from rrc_opt.evaluation import ROBUSTNESS, VARIANTS, paired, run_sweep, summary_markdown, sweep_specs, write_summary
+from rrc_opt.evaluation import ROBUSTNESS, VARIANTS, paired, sweep_specs
 
 
 def main() -> None:
@@ -47,20 +45,7 @@ def main() -> None:
     variants = {n: VARIANTS[n] for n in ROBUSTNESS}
     specs = sweep_specs(args.objects.split(","), [int(v) for v in args.levels.split(",")], args.episodes, variants,
                         args.duration)
-    out = RESULTS / "episodes" / "robustness"
-    t0 = time.perf_counter()
-    done = [0]
-
-    def progress(row: dict) -> None:
-        done[0] += 1
-        print(f"{done[0]}/{len(specs)} {row['object']} l{row['level']} #{row['seed']} {row['variant']}: "
-              f"{row['status']} reward {row['reward']} wall {row['wall_total']:.1f} s", flush=True)
-
-    rows = run_sweep(specs, out, jobs=args.jobs, resume=True, on_row=progress)
-    wall = time.perf_counter() - t0
-    command = "python benchmarks/bench_robustness.py " + " ".join(sys.argv[1:])
-    entries = write_summary(rows, out, command)
-    print(summary_markdown(entries, command))
+    rows, wall, command, entries = run_cells(specs, "robustness", args.jobs, "bench_robustness.py")
     means = {(e["object"], e["level"], e["variant"]): e["reward_mean"] for e in entries}
     losses: list[dict[str, Any]] = []
     print("\n| object | level | variant | reward vs default | paired Δ (mean ± s.e.) |\n|---|---|---|---|---|")

@@ -125,6 +125,26 @@ class EpisodeResult:
                 f"plans={len(self.plans)}, drops={self.drops})")
 
 
+def _run(sim: Platform, state: State, goal: Goal, options: EpisodeOptions) -> tuple[EpisodeRunner, str]:
+    """Reset ``sim`` to ``state`` and run the episode: (its runner, the result's status)."""
+    sim.reset(state.q, state.dq, state.object_pose)
+    planner = planner_for(goal.obj)
+    if options.plan.mode != "rrt_only":
+        planner.prepare(options.plan)  # the one-off CasADi builds stay off the simulated clock
+    runner = EpisodeRunner(sim, goal, options, planner)
+    try:
+        with contextlib.suppress(EpisodeOver):
+            runner.run()
+    except Exception as exc:
+        # A planner, controller or solver failure mid-episode: the robot holds still to the end, and the
+        # result says so (its reward still covers every step).
+        logger.exception("episode loop failed at t=%.3f s; holding still", runner.steps * runner.dt)
+        runner.log(f"loop error ({type(exc).__name__}); holding still to the end", final=True)
+        runner.hold_still()
+        return runner, f"loop_error: {type(exc).__name__}: {exc}"
+    return runner, "ok"
+
+
 def plan_and_execute(state: State, goal: Goal, *, options: EpisodeOptions | None = None,
                      platform: Platform | str | None = None) -> EpisodeResult:
     """Run one episode from ``state`` towards ``goal`` on a platform (see the module docstring).
@@ -164,34 +184,19 @@ def plan_and_execute(state: State, goal: Goal, *, options: EpisodeOptions | None
     if (options.randomise is not None or options.faults) and not isinstance(sim, MujocoScene):
         raise InvalidInputError(f"randomise and faults need the MuJoCo platform, got {type(sim).__name__}")
     scene = sim if isinstance(sim, MujocoScene) else None
-    if scene is not None and (options.randomise is not None or hasattr(scene, "_nominal_physics")):
-        world = None if options.randomise is None else options.randomise.sample(np.random.default_rng([seed, 1]))
-        apply_physics(scene, world)
-    if scene is not None and any(f.kind != "blackout" for f in options.faults):
-        sim = FaultyPlatform(scene, options.faults)
     model = observation_model(options.observation, goal.obj)
     blackouts = [(f.time, f.time + f.duration) for f in options.faults if f.kind == "blackout"]
     if blackouts and model.camera_rate == 0.0:
         raise InvalidInputError("a blackout fault needs a camera observation model (EpisodeOptions.observation)")
+    if scene is not None and any(f.kind != "blackout" for f in options.faults):
+        sim = FaultyPlatform(scene, options.faults)
     if not model.exact:
         sim = ObservedPlatform(sim, model, seed)
         sim.blackouts = blackouts
-    sim.reset(state.q, state.dq, state.object_pose)
-    planner = planner_for(goal.obj)
-    if options.plan.mode != "rrt_only":
-        planner.prepare(options.plan)  # the one-off CasADi builds stay off the simulated clock
-    runner = EpisodeRunner(sim, goal, options, planner)
-    status = "ok"
+    if scene is not None and options.randomise is not None:
+        apply_physics(scene, options.randomise.sample(np.random.default_rng([seed, 1])))
     try:
-        with contextlib.suppress(EpisodeOver):
-            runner.run()
-    except Exception as exc:
-        # A planner, controller or solver failure mid-episode: the robot holds still to the end, and the
-        # result says so (its reward still covers every step).
-        status = f"loop_error: {type(exc).__name__}: {exc}"
-        logger.exception("episode loop failed at t=%.3f s; holding still", runner.steps * runner.dt)
-        runner.log(f"loop error ({type(exc).__name__}); holding still to the end", final=True)
-        runner.hold_still()
+        runner, status = _run(sim, state, goal, options)
     finally:
         if scene is not None and options.randomise is not None:
             apply_physics(scene, None)  # the scene as built again

@@ -471,7 +471,7 @@ class ObservedPlatform:
         and given to the filter when their delay is over. With ``noise_in_pd``, one step at a time: the
         sensors' noise is drawn afresh for every step (1 kHz, as the encoders are read) and the joint PD
         responds to it; the loop reads the last step's."""
-        before = self.filter.world()
+        before = self.filter.world() if self._period else None
         if self._noisy_joints:
             u = self._command
             for j in range(n):
@@ -502,6 +502,7 @@ class ObservedPlatform:
             step, p, R, c, f = frames.pop(0)
             self.filter.update_unchecked(p, R, step * dt, c, f)
         after = self.filter.world()
+        assert before is not None  # a camera: set above
         D = after[1] @ before[1].T  # a small turn: its rotation vector is the skew part of D
         v = np.array([*(after[0] - before[0]), (D[2, 1] - D[1, 2]) / 2, (D[0, 2] - D[2, 0]) / 2,
                       (D[1, 0] - D[0, 1]) / 2]) / (n * dt)
