@@ -21,7 +21,8 @@ Q0 = np.tile([0.0, 0.9, -1.7], 3)
 def _physics(scene):
     m = scene.model
     return [a.copy() for a in (m.body_mass, m.body_inertia, m.geom_friction, m.geom_size, m.geom_rbound,
-                               m.actuator_gear, m.dof_damping)]
+                               m.actuator_gear, m.actuator_gainprm, m.actuator_biasprm,
+                               m.actuator_forcerange, m.dof_damping)]
 
 
 def test_randomised_physics_is_within_its_ranges_and_restored_exactly():
@@ -39,11 +40,42 @@ def test_randomised_physics_is_within_its_ranges_and_restored_exactly():
     assert m.body_mass[body] == pytest.approx(before[0][body] * a["mass"])
     assert m.geom_friction[geom, 0] == pytest.approx(before[2][geom, 0] * a["friction"])
     assert np.allclose(m.geom_size[geom], before[3][geom] + a["size"] / 2)
-    assert np.allclose(m.actuator_gear[:, 0], a["torque_gain"])
-    assert np.allclose(m.dof_damping[scene.qvel_adr], before[6][scene.qvel_adr] * a["joint_damping"])
-    assert m.dof_damping[scene._obj_vadr] == before[6][scene._obj_vadr]  # the object's untouched
+    assert scene.torque_gain == pytest.approx(a["torque_gain"])
+    assert np.allclose(m.dof_damping[scene.qvel_adr], before[-1][scene.qvel_adr] * a["joint_damping"])
+    assert m.dof_damping[scene._obj_vadr] == before[-1][scene._obj_vadr]  # the object's untouched
     apply_physics(scene, None)
     assert all(np.array_equal(x, y) for x, y in zip(_physics(scene), before))
+
+
+@pytest.mark.parametrize("gain", [0.9, 1.1])
+def test_a_torque_gain_scales_the_torque_and_keeps_the_pd_set_point(gain):
+    import mujoco
+
+    scene = build_scene("cube")
+    kp, kd = 10.0, 0.1
+    scene.set_pd_gains(kp, kd)
+    q = Q0 + np.linspace(-0.2, 0.2, 9)
+    dq = np.linspace(0.5, -0.5, 9)
+
+    def torques(ctrl):
+        scene.reset(q, dq)
+        scene.set_torques_unchecked(ctrl)
+        mujoco.mj_forward(scene.model, scene.data)
+        return scene.data.qfrc_actuator[scene.qvel_adr].copy()
+
+    small = kp * (q + 0.01) + kd * dq + 0.01  # a commanded torque of 0.11 N m on every joint
+    at_rest = kp * q + kd * dq  # the set point where the joints are: nothing commanded
+    large = kp * q + kd * dq + 5.0  # beyond the limit
+    nominal = [torques(c) for c in (small, at_rest, large)]
+    apply_physics(scene, {"torque_gain": gain})
+    assert scene.pd_gains == pytest.approx((kp, kd))
+    scaled = [torques(c) for c in (small, at_rest, large)]
+    assert np.allclose(nominal[0], 0.11) and np.allclose(scaled[0], gain * 0.11)
+    assert np.allclose(nominal[1], 0.0, atol=1e-12) and np.allclose(scaled[1], 0.0, atol=1e-12)
+    assert np.allclose(nominal[2], scene.torque_limit) and np.allclose(scaled[2], gain * scene.torque_limit)
+    apply_physics(scene, None)
+    assert scene.torque_gain == 1.0 and scene.pd_gains == pytest.approx((kp, kd))
+    scene.set_pd_gains(0.0, 0.0)
 
 
 def _run(platform, steps):

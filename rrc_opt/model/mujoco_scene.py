@@ -391,15 +391,32 @@ class MujocoScene:
         model: every scene sharing it sees them."""
         kp = number(kp, "kp [N m/rad]")
         kd = number(kd, "kd [N m s/rad]")
-        bias = self.model.actuator_biasprm
-        bias[self.actuator_ids, 1] = -kp
-        bias[self.actuator_ids, 2] = -kd
+        bias, g = self.model.actuator_biasprm, self.torque_gain
+        bias[self.actuator_ids, 1] = -kp * g
+        bias[self.actuator_ids, 2] = -kd * g
 
     @property
     def pd_gains(self) -> tuple[float, float]:
         """The motors' (kp, kd) of :meth:`set_pd_gains`."""
-        bias = self.model.actuator_biasprm[self.actuator_ids]
-        return 0.0 - float(bias[0, 1]), 0.0 - float(bias[0, 2])
+        bias, g = self.model.actuator_biasprm[self.actuator_ids], self.torque_gain
+        return 0.0 - float(bias[0, 1]) / g, 0.0 - float(bias[0, 2]) / g
+
+    def set_torque_gain(self, gain: float) -> None:
+        """Make every motor give ``gain`` > 0 times the torque it is commanded, its limit included (a motor
+        constant off its nominal value): the force ``ctrl - kp q - kd dq`` of :meth:`set_pd_gains`, clamped to
+        the torque limit, then scaled. 1 is the nominal motor (a new scene's). The PD law keeps its set point:
+        only the torque's size changes, as with a real motor's gain error. Belongs to the model."""
+        gain = number(gain, "torque gain", strict=True)
+        kp, kd = self.pd_gains
+        m, ids = self.model, self.actuator_ids
+        m.actuator_gainprm[ids, 0] = gain
+        m.actuator_forcerange[ids] = np.outer(self.torque_limit, [-gain, gain])
+        self.set_pd_gains(kp, kd)
+
+    @property
+    def torque_gain(self) -> float:
+        """The motors' gain of :meth:`set_torque_gain`."""
+        return float(self.model.actuator_gainprm[self.actuator_ids[0], 0])
 
     def advance(self, n: int, increment: Array | None, poses: Array) -> None:
         """``n`` >= 1 steps for a control loop (not checked): ``increment`` (9,) is added to the motors'

@@ -49,7 +49,8 @@ class Randomisation:
         mass: scale of the object's mass and inertia (teams' ±25 %).
         friction: scale of the object's friction coefficient (teams' ×0.7-1.3).
         size: change of each edge length of the object [m] (chosen: ±0.5 mm, a machined part's tolerance).
-        torque_gain: scale of every motor's torque, its limit included (chosen: ±10 %).
+        torque_gain: scale of every motor's torque, its limit included (chosen: ±10 %): the torque applied is
+            this times the one commanded (:meth:`~rrc_opt.model.mujoco_scene.MujocoScene.set_torque_gain`).
         joint_damping: scale of the joints' viscous damping (chosen: ×0.5-2).
     """
 
@@ -85,7 +86,7 @@ def apply_physics(scene: MujocoScene, world: dict[str, float] | None) -> None:
     if nominal is None:
         nominal = {"mass": float(m.body_mass[body]), "inertia": m.body_inertia[body].copy(),
                    "friction": m.geom_friction[:, 0].copy(), "size": m.geom_size[geom].copy(),
-                   "rbound": float(m.geom_rbound[geom]), "gear": m.actuator_gear[:, 0].copy(),
+                   "rbound": float(m.geom_rbound[geom]), "torque_gain": scene.torque_gain,
                    "damping": m.dof_damping.copy()}
         scene._nominal_physics = nominal  # type: ignore[attr-defined]
     w = {"mass": 1.0, "friction": 1.0, "size": 0.0, "torque_gain": 1.0, "joint_damping": 1.0}
@@ -97,7 +98,7 @@ def apply_physics(scene: MujocoScene, world: dict[str, float] | None) -> None:
     m.geom_friction[:, 0] = np.where(prior, nominal["friction"] * w["friction"], nominal["friction"])
     m.geom_size[geom] = nominal["size"] + w["size"] / 2.0
     m.geom_rbound[geom] = nominal["rbound"] if w["size"] == 0.0 else float(np.linalg.norm(m.geom_size[geom]))
-    m.actuator_gear[:, 0] = nominal["gear"] * w["torque_gain"]
+    scene.set_torque_gain(nominal["torque_gain"] * w["torque_gain"])
     fingers = np.zeros(m.nv, dtype=bool)
     fingers[scene.qvel_adr] = True
     m.dof_damping[:] = np.where(fingers, nominal["damping"] * w["joint_damping"], nominal["damping"])
