@@ -129,6 +129,33 @@ def test_a_held_estimate_moves_with_the_fingertips():
         assert np.allclose(p, o + F @ p_rel, atol=1e-9) and np.allclose(R, F @ R_rel, atol=1e-9)
 
 
+def test_a_held_object_creeping_in_the_grasp_is_followed_without_lag():
+    """An object sinking in the grasp at a steady 0.3 mm/s, seen at 10 Hz with ±1 mm noise for 20 s, over 20
+    seeds: the line through the held frames ends on the truth on average (its own spread per axis is about
+    0.58 mm * sqrt(4 / 50) = 0.16 mm), where the mean, an exponential average of gain 1/50 once 50 frames are
+    in, settles 49 frames of creep, 0.3 mm/s * 4.9 s = 1.47 mm, above it (98 % of that after 20 s: four of
+    its time constants). Without noise the line is exact."""
+    truth = _air_pose(np.random.default_rng(5))
+    R0 = quat_to_matrix(truth.orientation)
+    v = np.array([0.0, 0.0, -0.0003])  # [m/s] in the fingertips' frame (the world's here)
+
+    def final_error(trend, rng):
+        f = PoseFilter(CUBE, FilterOptions(trend_frames=trend))
+        f.reset(truth, 0.0)
+        f.set_frame((np.zeros(3), np.eye(3)), held=True)
+        for i in range(1, 201):
+            noise = np.zeros(3) if rng is None else rng.uniform(-0.001, 0.001, 3)
+            f.update(truth.position + v * 0.1 * i + noise, R0, 0.1 * i, 1.0)
+        return f.position - (truth.position + v * 20.0)
+
+    line = np.array([final_error(10, np.random.default_rng(s)) for s in range(20)])
+    mean = np.array([final_error(0, np.random.default_rng(s)) for s in range(20)])
+    assert np.all(np.abs(line.mean(axis=0)) < 0.00012)  # 3.3 standard errors of 0.036 mm
+    assert np.all(line.std(axis=0) < 0.0003)
+    assert 0.0013 < mean.mean(axis=0)[2] < 0.00147 + 0.00012
+    assert np.allclose(final_error(10, None), 0.0, atol=1e-12)
+    assert 0.0013 < final_error(0, None)[2] < 0.00147
+
 def _record(platform, steps, k=5):
     """Advance ``platform`` by ``steps`` in blocks of ``k`` with zero torques and no gains; the true poses per
     step and the (estimate, observed_at) after each block."""

@@ -13,7 +13,8 @@ what no source gives (how often a frame is missed or flips, the cuboid's extra n
 - :class:`PoseFilter`: the estimate from the frames: each frame's orientation folded onto the symmetric
   equivalent nearest the estimate (a flip end for end, or a quarter turn about the cuboid's long axis, is the
   same box), outliers held back until a second frame confirms them, frames averaged while the object rests
-  and followed while it moves, the resting object's pose put onto the floor, and a confidence.
+  and followed while it moves, a held object's slow creep in the grasp followed by a line through its
+  frames, the resting object's pose put onto the floor, and a confidence.
 - :class:`ObservedPlatform`: any :class:`~rrc_opt.model.platform.Platform` seen through a model: its
   :meth:`~ObservedPlatform.object_pose` is the filter's estimate (:attr:`~ObservedPlatform.observed_at`
   the capture time of the newest frame in it), its joints carry sensor noise, which the joint PD sees too.
@@ -68,6 +69,11 @@ class FilterOptions:
         floor_height: a resting estimate whose centre is within this [m] of a resting height, and whose tilt
             from lying on a face is below ``floor_tilt``, is put on the floor.
         floor_tilt: [rad], see ``floor_height``.
+        trend_frames: while the object is held, from this many averaged frames on its position (in the
+            fingertips' frame) is the least-squares line through them, evaluated at the newest frame's time,
+            instead of their mean: an object creeping in the grasp (MuJoCo's soft contacts let a held cube
+            sink by about 0.2 mm/s) is followed without the lag of a mean over ``max_average`` frames, which
+            settles half that window behind (0: the mean always).
     """
 
     moving_gain: float = 0.6
@@ -80,6 +86,7 @@ class FilterOptions:
     confidence_decay: float = 0.9
     floor_height: float = 0.005
     floor_tilt: float = 0.2
+    trend_frames: int = 10
 
     def __post_init__(self) -> None:
         fraction = partial(number, high=1.0)
@@ -87,7 +94,8 @@ class FilterOptions:
         check_fields(self, "FilterOptions", moving_gain=partial(number, strict=True, high=1.0),
                      max_average=partial(integer, low=1), rest_position=positive, rest_angle=positive,
                      jump_position=positive, jump_angle=positive, min_confidence=fraction,
-                     confidence_decay=fraction, floor_height=number, floor_tilt=number)
+                     confidence_decay=fraction, floor_height=number, floor_tilt=number,
+                     trend_frames=integer)
 
 
 @dataclass(frozen=True)
@@ -254,6 +262,19 @@ def _hand_frame(tips: Array, active: NDArray[np.bool_]) -> tuple[Array, Array]:
     return o, R
 
 
+def _line_at(points: list[tuple[float, Array]], t: float) -> Array:
+    """The least-squares line through ``points`` ((time [s], position (3,)) pairs) at time ``t``; their mean
+    when they all have one time."""
+    T = np.array([p[0] for p in points])
+    P = np.array([p[1] for p in points])
+    dt = T - T.mean()
+    mean = P.mean(axis=0)
+    s = float(dt @ dt)
+    if s <= 1e-12:
+        return mean
+    return mean + (dt @ (P - mean)) / s * (t - float(T.mean()))
+
+
 class PoseFilter:
     """The object's pose from delayed, noisy camera frames (see the module docstring and :class:`FilterOptions`).
 
@@ -282,6 +303,7 @@ class PoseFilter:
         self.confidence = float(confidence)
         self.n_rest = 1  # frames averaged since the estimate last moved
         self._pending: tuple[Array, Array] | None = None  # an outlier waiting for confirmation
+        self._window: list[tuple[float, Array]] = [(self.t, self.position)]  # (time, position) since then
 
     @property
     def pose(self) -> Pose:
@@ -308,6 +330,7 @@ class PoseFilter:
             self.n_rest = 1
             self._pending = None
         self.held = held
+        self._window = [(self.t, self.position)]
 
     def fold(self, R: Array) -> Array:
         """The symmetric equivalent of the orientation ``R`` (3, 3) nearest the estimate's (same frame)."""
@@ -353,7 +376,17 @@ class PoseFilter:
         else:
             gain, self.n_rest = o.moving_gain, 1
         self._pending = None
-        self.position = self.position + gain * (p - self.position)
+        if self.n_rest == 1:
+            self._window = []
+        elif len(self._window) >= o.max_average:
+            del self._window[0]
+        self._window.append((float(t), p))
+        if self.held and 0 < o.trend_frames <= len(self._window):
+            self.position = _line_at(self._window, float(t))
+        else:
+            self.position = self.position + gain * (p - self.position)
+            if self.n_rest == 1:
+                self._window[-1] = (float(t), self.position)
         self.rotation = _blend(self.rotation, R, gain)
         self.t = float(t)
         self.confidence = float(confidence)
