@@ -268,11 +268,12 @@ def _line_at(points: list[tuple[float, Array]], t: float) -> Array:
     T = np.array([p[0] for p in points])
     P = np.array([p[1] for p in points])
     dt = T - T.mean()
-    mean = P.mean(axis=0)
+    mean: Array = P.mean(axis=0)
     s = float(dt @ dt)
     if s <= 1e-12:
         return mean
-    return mean + (dt @ (P - mean)) / s * (t - float(T.mean()))
+    slope: Array = (dt @ (P - mean)) / s
+    return mean + slope * (t - float(T.mean()))
 
 
 class PoseFilter:
