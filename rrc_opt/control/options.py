@@ -15,6 +15,7 @@ from ..model.observation import PROFILES, ObservationModel
 from ..model.perturb import Fault, Randomisation
 from ..model.platform import PLATFORMS
 from ..planning import PlanOptions
+from ..planning.push import PushOptions
 from ..traj.timing import TimingOptions
 from .controller import ControlOptions
 
@@ -112,6 +113,9 @@ class EpisodeOptions:
             camera ``observation``), or mappings of their fields.
         min_pose_confidence: tip adjustments only on a pose whose confidence (``Platform.pose_confidence``) is
             at least this.
+        push: :class:`~rrc_opt.planning.push.PushOptions`: where planning finds no grasp at all (the object
+            near the rim, where one finger alone reaches it), one fingertip pushes the resting object towards
+            the arena's centre, at most ``push.max_pushes`` times per episode (0: never).
         stop_at: end the episode early at the first event whose text starts with this (None: run the
             whole ``duration``); the reward then covers the steps run.
     """
@@ -150,6 +154,7 @@ class EpisodeOptions:
     randomise: Randomisation | None = None
     faults: tuple[Fault, ...] = ()
     min_pose_confidence: float = 0.5
+    push: PushOptions = field(default_factory=PushOptions)
     stop_at: str | None = None
 
     def goes_direct(self, obj: str) -> bool:
@@ -165,7 +170,7 @@ class EpisodeOptions:
         fraction = partial(number, high=1.0)
         check_fields(
             self, "EpisodeOptions", plan=partial(instance, cls=PlanOptions), scene=partial(instance, cls=SceneOptions),
-            control=partial(instance, cls=ControlOptions),
+            control=partial(instance, cls=ControlOptions), push=partial(instance, cls=PushOptions),
             motion_timing=partial(instance, cls=TimingOptions, allow_none=True),
             control_period=partial(number, strict=True, high=MAX_CONTROL_PERIOD),
             **dict.fromkeys(("duration", "approach_time", "grasp_ramp", "drop_distance", "settle_time"), positive),

@@ -19,12 +19,14 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
+from ..clock import WorkClock
 from ..geometry import Pose, rotation_error
 from ..grasp.grasp import Grasp
 from ..model.platform import Platform
 from ..model.trifinger import TriFinger
 from ..planning import Plan, Planner
 from ..planning.alignment import alignment_steps
+from ..planning.push import Push, plan_push
 from ..task import Goal, State, goal_cost, goal_costs
 from ..traj.timing import DUPLICATE_TOLERANCE, time_parametrize
 from ..traj.trajectory import Trajectory
@@ -119,6 +121,7 @@ class EpisodeRunner:
         self.events: list[tuple[float, str]] = []
         self.plans: list[Plan] = []
         self.drops = 0
+        self.pushes = 0
         self.preliminary = 0  # move-to-centre and align plans made
         self.direct_failed = False  # a plan straight to the goal failed from where the object lies now
         self.direct_dropped = False  # a plan straight to the goal was carried out and dropped the object
@@ -441,6 +444,49 @@ class EpisodeRunner:
             if math.sqrt(v @ v) < 0.01:  # np.linalg.norm's numbers
                 break
 
+    def try_push(self, q_home: Array) -> bool:
+        """Where no grasp exists: plan a push of the resting object towards the arena's centre
+        (:func:`~rrc_opt.planning.push.plan_push`, its work charged as planning time) and carry it out, the
+        fingers home after it; False when there is none to make."""
+        o = self.o.push
+        pose = self.sim.object_pose()
+        v = self.sim.object_velocity()
+        if self.pushes >= o.max_pushes or math.sqrt(v @ v) >= 0.01:
+            return False
+        clock = WorkClock()
+        push = plan_push(self.robot, self.planner.collision, pose, q_home, options=o, clock=clock)
+        if self.o.count_planning_time and clock.now() > 0.0:
+            self.planning_time += clock.now()
+            self.hold(self.sim.joint_positions().copy(), clock.now())
+        if push is None:
+            return False
+        self.pushes += 1
+        self.log(f"push {self.pushes}: finger {push.finger}, {1e3 * push.distance:.0f} mm towards "
+                 f"{np.round(push.direction[:2], 2).tolist()}")
+        self.push(push)
+        self.release(None, q_home)
+        return True
+
+    def push(self, push: Push) -> None:
+        """Carry out ``push``: the tip down onto its start from above, along the push at ``push.speed``, then
+        back off the object and up. Stops early when the object leaves the push's line by more than its
+        smallest half size (the tip slid off it)."""
+        q = self.sim.joint_positions().copy()
+        self.free_move([q, push.above, push.path[0]], self.o.approach_time)
+        u, c0 = push.direction, self.sim.object_pose().position
+        off_line = float(np.min(self.sim.obj.half_size))
+        n = max(1, int(round(push.distance / (len(push.path) - 1) / self.o.push.speed / self.dt)))
+        q = push.path[0]
+        for a, b in itertools.pairwise(push.path):
+            dq = (b - a) / (n * self.dt)
+            for i, k in self.periods(n):
+                self.step(a + (i / n) * (b - a), dq, n=k)
+            q = b
+            d = self.pose.position - c0
+            if abs(d[0] * u[1] - d[1] * u[0]) > off_line:
+                break
+        self.free_move([q, push.back], self.o.approach_time)
+
     def preliminary_target(self, goal: Goal) -> tuple[Goal, str] | None:
         """The preliminary goal the object would be moved to and released at first, with the event's text,
         or None: a goal on the floor at the centre (move-to-centre; at level 4 also aligned with ``goal``)."""
@@ -527,6 +573,8 @@ class EpisodeRunner:
                 uncounted += 1
                 self.release(None, q_home)
                 self.hold(q_home, 0.5)
+                continue
+            if plan.status == "no_feasible_grasp" and self.try_push(q_home):
                 continue
             if not plan.found or plan.trajectory is None or plan.grasp is None or plan.grasp.q is None:
                 self.log("no executable plan; waiting")

@@ -33,6 +33,8 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "rrt_then_opt": {"plan.mode": "rrt_then_opt"},
     "smooth_timing": {"plan.timing.profile": "smooth"},
     "feedback": {"control.kp_pos": 20.0, "control.kd_pos": 0.5, "control.kp_rot": 0.05, "control.kd_rot": 0.002},
+    # Where no grasp exists, wait instead of pushing the object out of that place.
+    "no_push": {"push.max_pushes": 0},
     # Robustness: the object's pose through a camera model of its own profile (10 Hz, 90 ms late, noisy), the
     # joints noisy; with the world randomised per episode; the exact world with faults injected.
     "tracker": {"observation": "tracker"},

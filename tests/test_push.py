@@ -1,0 +1,94 @@
+"""Pushes: a planned push is reachable, on its line and free of collisions (checked again here by Coal's own
+pair list), it ends with the object inside the arena; and in MuJoCo a cuboid lying where no grasp exists is
+pushed out of that place and grasped."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from rrc_opt import InvalidInputError, Pose
+from rrc_opt.control import EpisodeOptions, plan_and_execute
+from rrc_opt.model.objects import CUBOID
+from rrc_opt.planning import Planner, PlanOptions
+from rrc_opt.planning.push import PushOptions, plan_push
+from rrc_opt.task import Goal, State
+from rrc_opt.workspace import START_SINK_TOLERANCE, workspace_violation
+
+Q_HOME = np.tile([0.0, 0.9, -1.7], 3)
+# A cuboid lying near the rim in front of finger 0's base, its long axis 40 degrees off the tangent: finger 0
+# alone reaches it, so no grasp of two or three fingertips exists there.
+STUCK = Pose([0.041032439068888815, 0.14570581358184548, 0.01],
+             [0.6438417265441085, 0.2923488176146799, 0.6438417265441087, -0.2923488176146799])
+
+
+@pytest.fixture(scope="module")
+def planner():
+    return Planner("cuboid")
+
+
+def test_no_grasp_exists_where_the_stuck_cuboid_lies(planner):
+    sampler = planner.sampler(PlanOptions().grasp)
+    assert not list(itertools.islice(sampler.sample(STUCK, Q_HOME, 0, budget=2.0), 1))
+
+
+def test_a_planned_push_is_on_its_line_reachable_and_collision_free(planner):
+    o = PushOptions()
+    push = plan_push(planner.robot, planner.collision, STUCK, Q_HOME, options=o)
+    assert push is not None
+    robot, col, f = planner.robot, planner.collision, push.finger
+    u = push.direction
+    assert u[2] == 0.0 and np.linalg.norm(u) == pytest.approx(1.0)
+    others = np.ones(9, bool)
+    others[3 * f : 3 * f + 3] = False
+    for q in (push.above, *push.path, push.back):  # the other fingers wait at home
+        assert np.array_equal(q[others], Q_HOME[others]) and robot.within_limits(q)
+    tips = np.array([robot.fingertip_positions(q)[f] for q in push.path])
+    start = tips[0]
+    s = (tips - start) @ u  # along the push: from 0 to its distance, evenly
+    assert np.allclose(tips, start + np.outer(s, u), atol=1e-6)  # a straight horizontal line
+    assert s[0] == 0.0 and s[-1] == pytest.approx(push.distance, abs=1e-6)
+    assert np.all(np.diff(s) > 0) and np.max(np.diff(s)) <= o.step + 1e-9
+    assert np.all(np.abs(np.diff(push.path, axis=0)) <= o.max_joint_step)
+    assert robot.fingertip_positions(push.above)[f] == pytest.approx(start + [0, 0, o.lift], abs=1e-6)
+    # Behind the object before the push: the gap to the nearest point of the box is the clearance.
+    local = STUCK.rotation.T @ (start - STUCK.position)
+    nearest = np.clip(local, -CUBOID.half_size, CUBOID.half_size)
+    assert np.linalg.norm(local - nearest) - col.tip_radius == pytest.approx(o.clearance, abs=1e-6)
+    # Coal's pair list, with the object where the push has carried it: only the pushing tip may touch it.
+    tip_object = {(f"tip_{['0', '120', '240'][f]}", "object")}
+    for q, si in zip(push.path, s):
+        moved = Pose(STUCK.position + max(0.0, si - o.clearance) * u, STUCK.orientation)
+        assert set(map(tuple, col.colliding_pairs(q, moved))) <= tip_object
+    assert col.colliding_pairs(push.above, STUCK) == []
+    end = Pose(STUCK.position + (push.distance - o.clearance) * u, STUCK.orientation)
+    assert workspace_violation(CUBOID.corners, end, START_SINK_TOLERANCE) == ""
+
+
+def test_no_push_near_the_target_and_bad_options_are_refused(planner):
+    near = Pose([0.03, 0.02, 0.01], STUCK.orientation)
+    assert plan_push(planner.robot, planner.collision, near, Q_HOME) is None
+    for bad in ({"speed": 0.0}, {"angles": ()}, {"side_distance": 0.2, "max_distance": 0.1}, {"max_pushes": 1.5},
+                {"step": -1.0}):
+        with pytest.raises(InvalidInputError):
+            PushOptions(**bad)
+    with pytest.raises(InvalidInputError):
+        plan_push(planner.robot, planner.collision, STUCK, Q_HOME, target=(0.0, np.nan))
+
+
+def test_a_cuboid_where_no_grasp_exists_is_pushed_and_grasped():
+    state = State(Q_HOME, np.zeros(9), STUCK, CUBOID)
+    goal = Goal(Pose([0.0, 0.0, 0.06], [0.0, 0.0, 0.9165206239114964, 0.3999874322336658]), 2, CUBOID)
+    res = plan_and_execute(state, goal, options=EpisodeOptions(duration=20.0, stop_at="grasped"))
+    events = [e for _, e in res.events]
+    assert any(e.startswith("push 1:") for e in events)
+    t_grasp = [t for t, e in res.events if e == "grasped"]
+    assert t_grasp and t_grasp[0] < 15.0
+    assert np.hypot(*res.final_pose.position[:2]) < np.hypot(*STUCK.position[:2]) - 0.03
+    # Without pushes the loop only waits: the object is never grasped.
+    idle = plan_and_execute(state, goal, options=EpisodeOptions(duration=8.0, stop_at="grasped",
+                                                                push=PushOptions(max_pushes=0)))
+    assert "grasped" not in [e for _, e in idle.events]
+    assert np.allclose(idle.final_pose.position, STUCK.position, atol=0.002)
