@@ -101,8 +101,9 @@ class EpisodeRunner:
         self.robot: TriFinger = planner.robot
         self.dt = float(sim.timestep)
         self.n_steps = int(round(options.duration / self.dt))
-        self.ctrl = GraspController(self.robot, sim.obj.mass, sim.obj.friction, options.control)
         c = options.control
+        self.friction = float(sim.obj.friction if c.friction is None else c.friction)  # the controller's
+        self.ctrl = GraspController(self.robot, sim.obj.mass, self.friction, c)
         self.feedback = bool(c.kp_pos or c.kd_pos or c.kp_rot or c.kd_rot)  # object-pose references needed
         self.cost = goal_cost(goal)
         self.costs = goal_costs(goal)
@@ -444,6 +445,17 @@ class EpisodeRunner:
             if math.sqrt(v @ v) < 0.01:  # np.linalg.norm's numbers
                 break
 
+    def firmer_grip(self) -> None:
+        """After a drop: the controller assumes less friction from now on (``drop_friction_factor``, down to
+        ``min_friction_share`` of where it started), so its fingertips squeeze harder."""
+        c = self.o.control
+        start = float(self.sim.obj.friction if c.friction is None else c.friction)
+        mu = max(self.friction * self.o.drop_friction_factor, start * self.o.min_friction_share)
+        if mu < self.friction:
+            self.friction = mu
+            self.ctrl = GraspController(self.robot, self.sim.obj.mass, mu, dataclasses.replace(c, friction=mu))
+            self.log(f"firmer grip: friction {mu:.3f} assumed")
+
     def try_push(self, q_home: Array) -> bool:
         """Where no grasp exists: plan a push of the resting object towards the arena's centre
         (:func:`~rrc_opt.planning.push.plan_push`, its work charged as planning time) and carry it out, the
@@ -613,6 +625,7 @@ class EpisodeRunner:
                     if self.hold_at_goal(ex):
                         return
             self.drops += 1
+            self.firmer_grip()
             self.set_down = False
             if direct:  # no more shortcuts: move-to-centre and align from now on
                 self.direct_dropped = True
