@@ -18,7 +18,7 @@ Results: benchmarks/results/bench_robustness.json, rows in benchmarks/results/ep
 interrupted run resumes).
 
 Usage: python benchmarks/bench_robustness.py [N] [duration_s] [--objects cube,cuboid] [--levels 1,2,3,4]
-[--jobs J] (default 20 episodes of 120 s, all cores)
+[--jobs J] [--variants default,tracker,...] (default 20 episodes of 120 s, all cores, every variant)
 """
 
 from __future__ import annotations
@@ -41,15 +41,19 @@ def main() -> None:
     parser.add_argument("--objects", default="cube,cuboid")
     parser.add_argument("--levels", default="1,2,3,4")
     parser.add_argument("--jobs", type=int, default=os.cpu_count())
+    parser.add_argument("--variants", default=",".join(ROBUSTNESS), help="a subset of the robustness variants")
     args = parser.parse_args()
-    variants = {n: VARIANTS[n] for n in ROBUSTNESS}
+    names = args.variants.split(",")
+    if names[0] != "default" or not set(names) <= set(ROBUSTNESS):
+        parser.error(f"--variants: 'default' first, then some of {', '.join(ROBUSTNESS[1:])}")
+    variants = {n: VARIANTS[n] for n in names}
     specs = sweep_specs(args.objects.split(","), [int(v) for v in args.levels.split(",")], args.episodes, variants,
                         args.duration)
     rows, wall, command, entries = run_cells(specs, "robustness", args.jobs, "bench_robustness.py")
     means = {(e["object"], e["level"], e["variant"]): e["reward_mean"] for e in entries}
     losses: list[dict[str, Any]] = []
     print("\n| object | level | variant | reward vs default | paired Δ (mean ± s.e.) |\n|---|---|---|---|---|")
-    for v in ROBUSTNESS[1:]:
+    for v in names[1:]:
         for p in paired(rows, v, "default"):
             base, mine = means.get((p["object"], p["level"], "default")), means.get((p["object"], p["level"], v))
             change = None if not base or mine is None else (mine - base) / abs(base)  # -0.2: 20 % lost
