@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import signal
 import sys
 import time
 
@@ -116,7 +117,11 @@ def _eval(args: argparse.Namespace) -> int:
         bar.update(1)
         bar.set_postfix(errors=errors)
 
+    def stop(signum: int, frame: object) -> None:  # SIGTERM as Ctrl-C: the pool is shut down, rows kept
+        raise KeyboardInterrupt
+
     interrupted = False
+    previous = signal.signal(signal.SIGTERM, stop)
     try:
         rows = run_sweep(specs, args.out, jobs=args.jobs, backend=args.backend, ray_address=args.ray_address,
                          resume=args.resume, on_row=on_row)
@@ -126,6 +131,7 @@ def _eval(args: argparse.Namespace) -> int:
 
         rows = read_rows(f"{args.out}/episodes.jsonl")
     finally:
+        signal.signal(signal.SIGTERM, previous)
         bar.close()
     write_summary(rows, args.out, command)
     with open(f"{args.out}/summary.md", encoding="utf-8") as f:

@@ -2,6 +2,7 @@
 after an interruption, errors recorded as rows."""
 
 import json
+import os
 
 import pytest
 
@@ -138,3 +139,52 @@ def test_summary_figures_are_those_of_the_rows(serial):
     text = (out / "summary.md").read_text()
     assert "rrc-opt eval ..." in text and "| cube | 2 | default | 2 |" in text
     assert json.loads((out / "summary.json").read_text())["cells"] == entries
+
+
+def _children(pid):
+    """PIDs of the processes whose parent is ``pid`` (Linux /proc)."""
+    import pathlib
+
+    out = []
+    for stat in pathlib.Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            out.append(int(stat.parent.name))
+    return out
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/stat"), reason="needs Linux /proc")
+def test_sigterm_stops_the_command_line_sweep_with_its_workers_and_keeps_its_rows(tmp_path):
+    import pathlib
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "sweep"
+    cmd = [sys.executable, "-m", "rrc_opt", "eval", "--objects", "cube", "--levels", "2", "--episodes", "6",
+           "--duration", "2.5", "--jobs", "2", "--quiet", "--out", str(out)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 240
+        while not read_rows(out / "episodes.jsonl") and time.monotonic() < deadline:
+            time.sleep(0.2)
+        workers = _children(proc.pid)
+        assert read_rows(out / "episodes.jsonl") and workers
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=120) == 130  # as after Ctrl-C
+    finally:
+        proc.kill()
+    time.sleep(0.5)
+    for pid in workers:  # none left running (a zombie waiting for its reaper counts as gone)
+        try:
+            state = pathlib.Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            continue
+        assert state == "Z", f"worker {pid} still running"
+    rows = read_rows(out / "episodes.jsonl")
+    assert 1 <= len(rows) < 6 and len({row_key(r) for r in rows}) == len(rows)
+    assert (out / "summary.md").exists()
