@@ -170,7 +170,7 @@ def test_a_loop_that_fails_mid_episode_holds_still_and_says_so(monkeypatch):
 
 def test_after_a_drop_the_grip_gets_firmer_and_holds_a_slippery_heavy_cube():
     """A cube 20 % heavier and 26 % more slippery than its model, on motors 7 % weak, slips out of the nominal
-    grip again and again; after the first drop the controller assumes 0.8 times the friction and holds it."""
+    grip again and again; from the second drop on the controller assumes 0.8 times the friction and holds it."""
     world = Randomisation(mass=(1.2, 1.2), friction=(0.74, 0.74), size=(0.0, 0.0), torque_gain=(0.93, 0.93),
                           joint_damping=(1.0, 1.0))
     state, goal = episode_problem("cube", 2, 16)
@@ -178,7 +178,7 @@ def test_after_a_drop_the_grip_gets_firmer_and_holds_a_slippery_heavy_cube():
     firm = plan_and_execute(state, goal, options=base)
     grips = [e for _, e in firm.events if e.startswith("firmer grip")]
     steps = ["0.400", "0.320", "0.300"]  # 0.5 * 0.8, * 0.8 again, then 0.6 * 0.5 at the least
-    assert 1 <= firm.drops <= 2 and grips == [f"firmer grip: friction {m} assumed" for m in steps[: firm.drops]]
+    assert 2 <= firm.drops <= 3 and grips == [f"firmer grip: friction {m} assumed" for m in steps[: firm.drops - 1]]
     assert firm.final_cost <= 0.02
     nominal = plan_and_execute(state, goal, options=dataclasses.replace(base, duration=15.0, drop_friction_factor=1.0))
     assert nominal.drops >= 3 and not any(e.startswith("firmer grip") for _, e in nominal.events)

@@ -116,11 +116,14 @@ class EpisodeOptions:
         push: :class:`~rrc_opt.planning.push.PushOptions`: where planning finds no grasp at all (the object
             near the rim, where one finger alone reaches it), one fingertip pushes the resting object towards
             the arena's centre, at most ``push.max_pushes`` times per episode (0: never).
-        drop_friction_factor: after each drop, the friction coefficient the controller's force distribution
-            assumes is multiplied by this (1: kept), so that the next grasps squeeze harder: an object heavier
-            or more slippery than its nominal model, or motors weaker than theirs, drops again and again on
-            the nominal grip.
+        drop_friction_factor: from the ``firmer_after``-th drop of an episode on, each drop multiplies the
+            friction coefficient the controller's force distribution assumes by this (1: kept), so that the
+            next grasps squeeze harder: an object heavier or more slippery than its nominal model, or motors
+            weaker than theirs, drops again and again on the nominal grip.
         min_friction_share: the assumed friction never falls below this share of the one it started from.
+        firmer_after: see ``drop_friction_factor``. A single drop is left alone: in the nominal world most
+            are not a grip too weak, and a firmer grip then drops the object more often (cube level 2 #13:
+            one drop with the nominal grip, nine with a firmer one after it).
         stop_at: end the episode early at the first event whose text starts with this (None: run the
             whole ``duration``); the reward then covers the steps run.
     """
@@ -162,6 +165,7 @@ class EpisodeOptions:
     push: PushOptions = field(default_factory=PushOptions)
     drop_friction_factor: float = 0.8
     min_friction_share: float = 0.6
+    firmer_after: int = 2
     stop_at: str | None = None
 
     def goes_direct(self, obj: str) -> bool:
@@ -186,7 +190,7 @@ class EpisodeOptions:
                              "place_tolerance"), number),
             centre_radius=optional_number, align_tolerance=optional_number,
             tip_gain=fraction, drop_friction_factor=partial(number, strict=True, high=1.0),
-            min_friction_share=partial(number, strict=True, high=1.0),
+            min_friction_share=partial(number, strict=True, high=1.0), firmer_after=partial(integer, low=1),
             tip_rotation_gain=fraction, max_plans=partial(integer, low=1), max_preliminary=integer,
             count_planning_time=flag, direct_first=_object_switch, timed_moves=_object_switch,
             platform=partial(choice, choices=PLATFORMS), observation=_observation,

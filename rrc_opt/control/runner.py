@@ -446,8 +446,11 @@ class EpisodeRunner:
                 break
 
     def firmer_grip(self) -> None:
-        """After a drop: the controller assumes less friction from now on (``drop_friction_factor``, down to
-        ``min_friction_share`` of where it started), so its fingertips squeeze harder."""
+        """After a drop (from the ``firmer_after``-th on): the controller assumes less friction from now on
+        (``drop_friction_factor``, down to ``min_friction_share`` of where it started), so its fingertips
+        squeeze harder."""
+        if self.drops < self.o.firmer_after:
+            return
         c = self.o.control
         start = float(self.sim.obj.friction if c.friction is None else c.friction)
         mu = max(self.friction * self.o.drop_friction_factor, start * self.o.min_friction_share)
