@@ -28,7 +28,12 @@ simulated time) on a :class:`~rrc_opt.model.platform.Platform`: the embedded MuJ
 6. after a drop: **release** (forces off, the tips back along their normals
    and up, the fingers to the start configuration), wait until the object rests
    (at most ``settle_time``), and plan again from there, at most ``max_plans``
-   plans per episode.
+   plans per episode; from the ``firmer_after``-th drop on, each drop makes the
+   controller assume less friction (``drop_friction_factor``), so it squeezes harder;
+7. where a plan finds no grasp at all (the object near the rim, where one finger
+   alone reaches it), **push** the resting object out of that place with one
+   fingertip (:func:`~rrc_opt.planning.push.plan_push`, at most ``push.max_pushes``
+   times) and plan again.
 
 Goals on the floor (level 1, and move-to-centre) are planned
 ``carry_height`` higher: the object is carried, lowered onto the floor and

@@ -5,6 +5,7 @@
   targets, the RRT's random poses), :mod:`.schedule` (the order of grasps), :mod:`.regrasp` (set the object
   down and go on), :mod:`.timing_stage` (TOPPRA timing, densification), :mod:`.verify` (path re-verification).
 - :mod:`.alignment`: resting orientations and the align steps of the episode loop.
+- :mod:`.push`: pushes of a resting object out of a place where no grasp exists (:func:`~.push.plan_push`).
 """
 
 from .loop import Planner, plan, planner_for
