@@ -124,6 +124,9 @@ class EpisodeOptions:
         firmer_after: see ``drop_friction_factor``. A single drop is left alone: in the nominal world most
             are not a grip too weak, and a firmer grip then drops the object more often (cube level 2 #13:
             one drop with the nominal grip, nine with a firmer one after it).
+        firmer_levels: the levels whose episodes get the firmer grip. Not level 4 by default: there the
+            object drops as it turns in the grasp, and squeezing harder made it drop more (cube level 4, 20
+            seeds: -3.7k ± 2.2k, seeds #4, #9, #19 from 2 drops to 6-10).
         stop_at: end the episode early at the first event whose text starts with this (None: run the
             whole ``duration``); the reward then covers the steps run.
     """
@@ -166,6 +169,7 @@ class EpisodeOptions:
     drop_friction_factor: float = 0.8
     min_friction_share: float = 0.6
     firmer_after: int = 2
+    firmer_levels: tuple[int, ...] = (1, 2, 3)
     stop_at: str | None = None
 
     def goes_direct(self, obj: str) -> bool:
@@ -191,6 +195,7 @@ class EpisodeOptions:
             centre_radius=optional_number, align_tolerance=optional_number,
             tip_gain=fraction, drop_friction_factor=partial(number, strict=True, high=1.0),
             min_friction_share=partial(number, strict=True, high=1.0), firmer_after=partial(integer, low=1),
+            firmer_levels=_levels,
             tip_rotation_gain=fraction, max_plans=partial(integer, low=1), max_preliminary=integer,
             count_planning_time=flag, direct_first=_object_switch, timed_moves=_object_switch,
             platform=partial(choice, choices=PLATFORMS), observation=_observation,
@@ -198,6 +203,13 @@ class EpisodeOptions:
         )
         if self.stop_at is not None and not isinstance(self.stop_at, str):
             raise InvalidInputError(f"EpisodeOptions.stop_at must be a string or None, got {self.stop_at!r}")
+
+
+def _levels(value: object, name: str) -> tuple[int, ...]:
+    """A tuple of RRC levels (1-4), from a tuple or list."""
+    if not isinstance(value, (tuple, list)):
+        raise InvalidInputError(f"{name} must be a tuple of levels 1-4, got {value!r}")
+    return tuple(integer(v, name, low=1, high=4) for v in value)
 
 
 def _observation(value: object, name: str) -> str | ObservationModel:

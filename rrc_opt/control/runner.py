@@ -449,7 +449,7 @@ class EpisodeRunner:
         """After a drop (from the ``firmer_after``-th on): the controller assumes less friction from now on
         (``drop_friction_factor``, down to ``min_friction_share`` of where it started), so its fingertips
         squeeze harder."""
-        if self.drops < self.o.firmer_after:
+        if self.drops < self.o.firmer_after or self.goal.level not in self.o.firmer_levels:
             return
         c = self.o.control
         start = float(self.sim.obj.friction if c.friction is None else c.friction)
