@@ -485,7 +485,7 @@ class EpisodeRunner:
     def push(self, push: Push) -> None:
         """Carry out ``push``: the tip down onto its start from above, along the push at ``push.speed``, then
         back off the object and up. Stops early when the object leaves the push's line by more than its
-        smallest half size (the tip slid off it)."""
+        smallest half size (the tip slid off it), and backs off from there."""
         q = self.sim.joint_positions().copy()
         self.free_move([q, push.above, push.path[0]], self.o.approach_time)
         u, c0 = push.direction, self.sim.object_pose().position
@@ -500,7 +500,15 @@ class EpisodeRunner:
             d = self.pose.position - c0
             if abs(d[0] * u[1] - d[1] * u[0]) > off_line:
                 break
-        self.free_move([q, push.back], self.o.approach_time)
+        back = push.back
+        if q is not push.path[-1]:  # stopped early: back off and up from where the tip is
+            f, o = push.finger, self.o.push
+            tip = self.robot.fingertip_positions(q)[f] - o.clearance * u + [0.0, 0.0, o.lift]
+            r = self.robot.ik_finger(f, tip, q[3 * f : 3 * f + 3])
+            if r.found:
+                back = q.copy()
+                back[3 * f : 3 * f + 3] = r.q
+        self.free_move([q, back], self.o.approach_time)
 
     def preliminary_target(self, goal: Goal) -> tuple[Goal, str] | None:
         """The preliminary goal the object would be moved to and released at first, with the event's text,
