@@ -26,7 +26,7 @@ from ..model.platform import Platform
 from ..model.trifinger import TriFinger
 from ..planning import Plan, Planner
 from ..planning.alignment import alignment_steps
-from ..planning.push import Push, plan_push
+from ..planning.push import Push, back_off, plan_push
 from ..task import Goal, State, goal_cost, goal_costs
 from ..traj.timing import DUPLICATE_TOLERANCE, time_parametrize
 from ..traj.trajectory import Trajectory
@@ -102,7 +102,8 @@ class EpisodeRunner:
         self.dt = float(sim.timestep)
         self.n_steps = int(round(options.duration / self.dt))
         c = options.control
-        self.friction = float(sim.obj.friction if c.friction is None else c.friction)  # the controller's
+        self.friction0 = float(sim.obj.friction if c.friction is None else c.friction)  # the controller's, at first
+        self.friction = self.friction0  # and now
         self.ctrl = GraspController(self.robot, sim.obj.mass, self.friction, c)
         self.feedback = bool(c.kp_pos or c.kd_pos or c.kp_rot or c.kd_rot)  # object-pose references needed
         self.cost = goal_cost(goal)
@@ -451,12 +452,11 @@ class EpisodeRunner:
         squeeze harder."""
         if self.drops < self.o.firmer_after or self.goal.level not in self.o.firmer_levels:
             return
-        c = self.o.control
-        start = float(self.sim.obj.friction if c.friction is None else c.friction)
-        mu = max(self.friction * self.o.drop_friction_factor, start * self.o.min_friction_share)
+        mu = max(self.friction * self.o.drop_friction_factor, self.friction0 * self.o.min_friction_share)
         if mu < self.friction:
             self.friction = mu
-            self.ctrl = GraspController(self.robot, self.sim.obj.mass, mu, dataclasses.replace(c, friction=mu))
+            control = dataclasses.replace(self.o.control, friction=mu)
+            self.ctrl = GraspController(self.robot, self.sim.obj.mass, mu, control)
             self.log(f"firmer grip: friction {mu:.3f} assumed")
 
     def try_push(self, q_home: Array) -> bool:
@@ -500,15 +500,8 @@ class EpisodeRunner:
             d = self.pose.position - c0
             if abs(d[0] * u[1] - d[1] * u[0]) > off_line:
                 break
-        back = push.back
-        if q is not push.path[-1]:  # stopped early: back off and up from where the tip is
-            f, o = push.finger, self.o.push
-            tip = self.robot.fingertip_positions(q)[f] - o.clearance * u + [0.0, 0.0, o.lift]
-            r = self.robot.ik_finger(f, tip, q[3 * f : 3 * f + 3])
-            if r.found:
-                back = q.copy()
-                back[3 * f : 3 * f + 3] = r.q
-        self.free_move([q, back], self.o.approach_time)
+        back = None if q is push.path[-1] else back_off(self.robot, push.finger, q, u, self.o.push)  # stopped early
+        self.free_move([q, push.back if back is None else back], self.o.approach_time)
 
     def preliminary_target(self, goal: Goal) -> tuple[Goal, str] | None:
         """The preliminary goal the object would be moved to and released at first, with the event's text,

@@ -41,7 +41,7 @@ from ..model.collision import CollisionModel
 from ..model.trifinger import IKResult, TriFinger
 from ..workspace import START_SINK_TOLERANCE, workspace_violation
 
-__all__ = ["PushOptions", "Push", "plan_push"]
+__all__ = ["PushOptions", "Push", "plan_push", "back_off"]
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
@@ -198,6 +198,15 @@ def plan_push(robot: TriFinger, collision: CollisionModel, pose: Pose, q_home: A
     return None
 
 
+def back_off(robot: TriFinger, finger: int, q: Array, u: Array, options: PushOptions) -> Array | None:
+    """(9,) joint positions [rad] that move the pushing ``finger``'s tip from where it is at ``q`` (9,) back by
+    ``options.clearance`` against the push direction ``u`` (3,) and up by ``options.lift`` (the other fingers
+    as in ``q``), or None when that is out of reach."""
+    tip = robot.fingertip_positions(q)[finger] - options.clearance * u + [0.0, 0.0, options.lift]
+    r = robot.ik_finger_unchecked(finger, tip, q[3 * finger : 3 * finger + 3], 1e-6)
+    return _with_finger(q, finger, r.q) if r.found else None
+
+
 def _with_finger(home: Array, finger: int, q3: Array) -> Array:
     q = home.copy()
     q[3 * finger : 3 * finger + 3] = q3
@@ -251,8 +260,8 @@ def _finger_push(robot: TriFinger, collision: CollisionModel, pose: Pose, home: 
             return fail(f"a collision {s:.3f} m along the push")
         path.append(q)
         prev = r.q
-    end = start + distance * u
-    r = ik(end - o.clearance * u + up, prev)
-    if not r.found:
+    clock.charge("ik_point")
+    back = back_off(robot, f, path[-1], u, o)
+    if back is None:
         return fail("the point to back off to is out of reach")
-    return Push(f, u, float(distance), above, np.array(path), _with_finger(home, f, r.q))
+    return Push(f, u, float(distance), above, np.array(path), back)
