@@ -164,3 +164,17 @@ def test_collisions_agree_with_coal_queries_pair_by_pair(robot, cm, rng):
                 n_wall += 1
         assert ok or cm.in_collision(q, pose)
     assert n_wall > 20 and n_pairs > 20
+
+
+def test_in_collision_without_the_wall_is_the_pairs_alone(robot, cm, rng):
+    """``wall=False`` leaves out the wall test and nothing else: on random configurations it is True exactly
+    where a checked pair collides, and differs from the full test exactly where only the wall is crossed."""
+    pose = Pose([0.02, -0.01, 0.05], [0.0, 0.0, 0.3826834, 0.9238795])
+    only_wall = 0
+    for q in rng.uniform(robot.lower, robot.upper, size=(300, 9)):
+        pairs = [p for p in cm.colliding_pairs(q, pose) if p[1] != "wall"]
+        walls = [p for p in cm.colliding_pairs(q, pose) if p[1] == "wall"]
+        assert cm.in_collision(q, pose, wall=False) == bool(pairs)
+        assert cm.in_collision(q, pose) == bool(pairs or walls)
+        only_wall += bool(walls) and not pairs
+    assert only_wall > 0

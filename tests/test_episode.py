@@ -247,3 +247,25 @@ def test_free_moves_are_timed_within_the_limits(robot, scene, cube_planner):
         np.testing.assert_allclose(scene.joint_positions(), q1, atol=0.02)
     scene.set_pd_gains(0.0, 0.0)
     assert timed.duration < 0.4  # faster than the fixed move here
+
+
+@pytest.mark.parametrize("obj, level, index", [("cube", 4, 0), ("cuboid", 2, 5)])
+def test_the_approach_reaches_the_contacts_without_moving_the_object(robot, obj, level, index):
+    """No finger sweeps through the object on its way to a grasp (cube level 4 #0: the fingers cross the arena
+    to a cube far from the centre; a straight move in joint space pushed it 21 mm into the wall), and no tip
+    is held back by the floor on its way in to a contact lower than its sphere's radius (cuboid level 2 #5:
+    a tip stopped 30 mm short, and the other pushed the cuboid 10 mm against it). When the forces are on,
+    the object lies where the plan found it and every active fingertip is at its contact."""
+    from rrc_opt.evaluation.problems import episode_problem
+
+    state, goal = episode_problem(obj, level, index)
+    scene = build_scene(obj)
+    res = plan_and_execute(state, goal, options=EpisodeOptions(duration=10.0, stop_at="grasped"), platform=scene)
+    assert "grasped" in [e for _, e in res.events]
+    plan = res.plans[-1]
+    assert plan.grasp is not None
+    start = plan.poses[0]
+    assert np.linalg.norm(res.final_pose.position - start.position) < 0.003
+    tips = robot.fingertip_positions(scene.joint_positions())
+    err = np.linalg.norm(tips - plan.grasp.tip_targets(start), axis=1)[plan.grasp.active]
+    assert err.max() < 0.004, err

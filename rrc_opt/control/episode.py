@@ -11,8 +11,14 @@ simulated time) on a :class:`~rrc_opt.model.platform.Platform`: the embedded MuJ
    real robot would;
 2. **approach**: the active fingertips move above their pre-grasp points
    (``approach_clearance`` outside the contacts along their normals, lifted by
-   ``approach_lift``), down to them and in to the contacts (minimum-jerk joint
-   moves of ``approach_time`` each; inactive fingers stay where they are);
+   ``approach_lift``; half or a quarter of both for a finger that cannot reach
+   them; never lower than a tip radius and 3 mm above the floor), down to them
+   and in to the contacts (inactive fingers stay where they are). The way there is
+   checked against the object and the other fingers (capsule model, every 5 ms);
+   one that hits them goes over the object instead, the tips 2 cm above its top
+   (at staggered heights where they would meet). A contact lower than the
+   pre-grasp points is approached at their height and reached as the tips settle:
+   a tip dragged over the floor is held back by its friction;
 3. **grasp**: the fingertip forces ramp up over ``grasp_ramp``;
 4. **track** the trajectory at 1 kHz with :class:`~.controller.GraspController`
    (the trajectory's object pose and velocity, by finite differences, are the
@@ -54,6 +60,8 @@ cube, yaw for the cuboid: :func:`~rrc_opt.task.resting_orientation`) unless it
 lies within ``align_tolerance`` (RRC cost) of that already, in steps that one
 grasp can make (90 degree tilts and bounded turns about the vertical, each
 planned, carried out and released: :func:`~rrc_opt.task.alignment_steps`).
+After each such step (and a regrasp's set-down) the fingers go home before the
+next approach, or, without ``home_between_steps``, stay where they backed off to.
 
 The reward is the RRC one: minus the sum over all simulation steps (1 kHz) of the
 per-step cost (:func:`~rrc_opt.evaluate_state`).

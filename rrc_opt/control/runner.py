@@ -49,6 +49,13 @@ _XYZW = [4, 5, 6, 3]
 REACH_COST = 0.02
 """Per-step RRC cost at or below which the object counts as at its goal (about 4 mm at levels 1-3)."""
 
+_FLOOR_CLEARANCE = 0.003
+"""Height [m] of the fingertip spheres above the floor at the pre-grasp points."""
+_OVER_CLEARANCE = 0.02
+"""Height [m] of the fingertip spheres above the object's top on an approach over it."""
+_ROUTE_CHECK = 0.005
+"""Period [s] at which an approach is checked for collisions."""
+
 
 def orientation_correction(pose: Pose, goal: Goal) -> Array:
     """(3,) rotation vector [rad], world frame, that turns ``pose`` to ``goal``'s orientation: the full
@@ -85,6 +92,31 @@ class _Executable:
         """Object position (3,) and quaternion (4,) at the end of the trajectory."""
         p, q = self.trajectory.object_pose(self.trajectory.duration)
         return np.asarray(p, dtype=float), np.asarray(q, dtype=float)
+
+
+@dataclass(frozen=True)
+class _FreePath:
+    """A move of the fingers alone through the joint positions ``qs``: ``samples`` (q, dq, ddq), each (n, 9),
+    one per simulation step of ``dt`` [s], or None for fixed minimum-jerk moves of ``duration`` [s] from each to
+    the next."""
+
+    qs: list[Array]
+    duration: float
+    samples: tuple[Array, Array, Array] | None
+    dt: float
+
+    def configurations(self, every: int) -> Iterator[Array]:
+        """The joint positions of the move, one every ``every`` simulation steps (and its end)."""
+        if self.samples is not None:
+            Sq = self.samples[0]
+            yield from Sq[every - 1 :: every]
+            if len(Sq) % every:
+                yield Sq[-1]
+            return
+        n = max(1, int(round(self.duration / self.dt)))  # steps per move
+        u = np.append(np.arange(every, n, every), n) / n
+        for q0, q1 in itertools.pairwise(self.qs):
+            yield from q0 + u[:, None] * (q1 - q0)  # a minimum-jerk move stays on its segment
 
 
 class EpisodeRunner:
@@ -130,6 +162,7 @@ class EpisodeRunner:
         self.set_down = False  # the object was set down for a regrasp (and not dropped since)
         self.t_plan = 0.0  # planning wall time [s]
         self.planning_time = 0.0  # simulated time [s] charged for planning
+        self._floor_pairs: frozenset[frozenset[str]] | None = None  # the collision pairs an approach may touch
 
     # -------------------------------------------------------------- stepping
     def log(self, text: str, final: bool = False) -> None:
@@ -230,23 +263,43 @@ class EpisodeRunner:
         them all without stopping (a joint spline), the shortest minimum-jerk one within its joint speed,
         acceleration and torque limits. Where that is None or fails: fixed minimum-jerk moves of
         ``duration`` [s] from each to the next."""
+        self.run_free(self.free_path(qs, duration))
+
+    def free_path(self, qs: list[Array], duration: float) -> _FreePath:
+        """The move :meth:`free_move` makes through ``qs``, timed but not run."""
         timing = self.o.free_motion(self.sim.obj.name)
         if timing is not None:
             Q = np.stack(qs)
             if float(np.max(np.abs(Q - Q[0]))) <= DUPLICATE_TOLERANCE:
-                return
+                return _FreePath(qs[:1], duration, (Q[:0], Q[:0], Q[:0]), self.dt)
             pose = self.pose
             res = time_parametrize(Q, np.tile(pose.position, (len(Q), 1)), np.tile(pose.orientation, (len(Q), 1)),
                                    self.robot, timing)
             if res.found and res.trajectory is not None:
                 S = res.trajectory.sample(1.0 / self.dt)
-                Sq, Sdq, Sddq = S["q"], S["dq"], S["ddq"]
-                for i, k in self.periods(len(Sq)):
-                    self.step(Sq[i], Sdq[i], Sddq[i], n=k)
-                return
+                return _FreePath(qs, duration, (S["q"], S["dq"], S["ddq"]), self.dt)
             logger.debug("free move: timing failed (%s); fixed %.2f s moves", res.status, duration)
-        for q0, q1 in itertools.pairwise(qs):
-            self.move(q0, q1, duration)
+        return _FreePath(qs, duration, None, self.dt)
+
+    def run_free(self, path: _FreePath) -> None:
+        """Run a move of :meth:`free_path`."""
+        if path.samples is None:
+            for q0, q1 in itertools.pairwise(path.qs):
+                self.move(q0, q1, path.duration)
+            return
+        Sq, Sdq, Sddq = path.samples
+        for i, k in self.periods(len(Sq)):
+            self.step(Sq[i], Sdq[i], Sddq[i], n=k)
+
+    def touches(self, path: _FreePath, pose: Pose) -> bool:
+        """Whether a finger of the move ``path`` hits the object at ``pose`` or another finger on the way
+        (the capsule model, every :data:`_ROUTE_CHECK` s of the move; the floor and the wall not counted)."""
+        collision = self.planner.collision
+        if self._floor_pairs is None:
+            self._floor_pairs = frozenset(frozenset(p) for p in collision.pairs if "floor" in p)
+        allowed = self._floor_pairs
+        return any(collision.in_collision(q, pose, allowed, wall=False)
+                   for q in path.configurations(max(1, int(round(_ROUTE_CHECK / self.dt)))))
 
     # -------------------------------------------------------------- phases
     def state(self) -> State:
@@ -274,28 +327,95 @@ class EpisodeRunner:
 
     def approach(self, ex: _Executable) -> None:
         """The active fingertips above their pre-grasp points, down to them and in to the contacts; then the
-        forces ramp up."""
+        forces ramp up. A way there on which a finger would hit the object (or another finger) goes over the
+        object instead: up from where the tips are, across above the object's top, then down."""
         grasp, pose = ex.grasp, ex.plan.poses[0]
         q = self.sim.joint_positions().copy()
         act = grasp.active
-        inward = grasp.points - grasp.normals * (grasp.tip_radius + self.o.approach_clearance)
-        pre = inward @ pose.rotation.T + pose.position
-        via = [q]  # from above the pre-grasp points down to them without stopping, then in to the contacts
-        seed = q
-        for targets in (pre + [0.0, 0.0, self.o.approach_lift], pre):
-            r = self.robot.ik(targets, seed=seed, active=act)
-            if r.found:
-                via.append(np.where(np.repeat(act, 3), r.q, q))
-                seed = r.q
-        self.free_move(via, self.o.approach_time)
+        tips, pre, above = self.pre_grasp(grasp, pose, q)
+        path = self.free_path(self.via(q, (above, pre), act), self.o.approach_time)
+        if self.touches(path, pose):
+            path = self.over(q, pose, above, pre, act, grasp.tip_radius) or path
+        self.run_free(path)
         q1 = np.where(np.repeat(act, 3), ex.grasp_q, q)
-        self.free_move([via[-1], q1], self.o.approach_time)
+        # In to the contacts; to those lower than the pre-grasp points (where the tips may touch the floor, the
+        # grasp sampler's floor_tolerance) at the pre-grasp points' height, and down while they settle.
+        low = act & (tips[:, 2] < pre[:, 2] - 1e-4)
+        tips[low, 2] = pre[low, 2]
+        inside = self.via(path.qs[-1], (tips,), act) if low.any() else []
+        self.free_move([path.qs[-1], inside[-1] if len(inside) > 1 else q1], self.o.approach_time)
         q = q1
         self.hold(q, self.o.contact_settle)  # let the tips settle on the contacts
         n = max(1, int(round(self.o.grasp_ramp / self.dt)))
         for i, k in self.periods(n):  # each period at the scale of its end
             self.step(q, grasp=grasp, force_scale=(i + k) / n, n=k)
         self.sim.grasped(grasp.active)
+
+    def over(self, q: Array, pose: Pose, above: Array, pre: Array, active: Array,
+             tip_radius: float) -> _FreePath | None:
+        """An approach from ``q`` (9,) to the fingertip points ``above`` and ``pre`` (each (3, 3) [m]) of the
+        ``active`` fingers over the object at ``pose``: up from where the tips are, across and down, the tips'
+        spheres :data:`_OVER_CLEARANCE` above the object's top; where the fingers would meet on the way, each
+        at its own height, :data:`_OVER_CLEARANCE` apart (every order tried). None when every such way hits
+        the object or a finger."""
+        top = float(pose.position[2] + np.abs(pose.rotation[2]) @ self.sim.obj.half_size)
+        height = top + tip_radius + _OVER_CLEARANCE
+        start = self.robot.fingertip_positions(q)
+        fingers = [int(k) for k in np.flatnonzero(active)]
+        orders = [()] + list(itertools.permutations(fingers)) if len(fingers) > 1 else [()]
+        for order in orders:
+            h = np.full(3, height)
+            for rank, k in enumerate(order):
+                h[k] += rank * _OVER_CLEARANCE
+            up, across = start.copy(), above.copy()
+            np.maximum(up[:, 2], h, out=up[:, 2])
+            np.maximum(across[:, 2], h, out=across[:, 2])
+            path = self.free_path(self.via(q, (up, 0.5 * (up + across), across, above, pre), active),
+                                  self.o.approach_time)
+            if not self.touches(path, pose):
+                logger.debug("approach over the object (tips up to %.3f m, order %s)", float(h.max()), order)
+                return path
+        return None
+
+    def pre_grasp(self, grasp: Grasp, pose: Pose, q: Array) -> tuple[Array, Array, Array]:
+        """Where an approach to ``grasp`` of the object at ``pose`` takes the fingertips, each (3, 3) [m]: the
+        tip centres at the contacts; the pre-grasp points, out from them along the contact normals by
+        ``approach_clearance`` (at least a tip radius and :data:`_FLOOR_CLEARANCE` above the floor: a tip
+        dragged over the floor is held back by its friction); the points ``approach_lift`` above those. A
+        finger that cannot reach both points from ``q`` (9,) gets them at half (a quarter) of both distances
+        (near the rim, a finger's pre-grasp point may lie beyond its reach)."""
+        R, p = pose.rotation, pose.position
+        tips = (grasp.points - grasp.normals * grasp.tip_radius) @ R.T + p
+        out = -(grasp.normals @ R.T)
+        floor = grasp.tip_radius + _FLOOR_CLEARANCE
+        pre, above = tips.copy(), tips.copy()
+        ik = self.robot.ik_finger_unchecked
+        for k in np.flatnonzero(grasp.active):
+            seed = q[3 * k : 3 * k + 3]
+            for share in (1.0, 0.5, 0.25):
+                pk = tips[k] + (share * self.o.approach_clearance) * out[k]
+                pk[2] = max(pk[2], floor)
+                ak = pk + [0.0, 0.0, share * self.o.approach_lift]
+                if ik(int(k), ak, seed).found and ik(int(k), pk, seed).found:
+                    break
+            pre[k], above[k] = pk, ak
+        return tips, pre, above
+
+    def via(self, q: Array, targets: tuple[Array, ...], active: Array) -> list[Array]:
+        """Joint positions from ``q`` (9,) through the fingertip ``targets`` (each (3, 3) [m]) of the
+        ``active`` fingers (the others stay), each finger's solved by IK from its one before; a finger whose
+        target is out of reach stays where it was for that one."""
+        via = [q]
+        fingers = [int(k) for k in np.flatnonzero(active)]
+        for t in targets:
+            nxt = via[-1].copy()
+            for k in fingers:
+                r = self.robot.ik_finger_unchecked(k, t[k], nxt[3 * k : 3 * k + 3], 1e-6)
+                if r.found:
+                    nxt[3 * k : 3 * k + 3] = r.q
+            if np.any(nxt != via[-1]):
+                via.append(nxt)
+        return via
 
     def track(self, ex: _Executable) -> bool:
         """Follow the trajectory; False when the object was dropped."""
@@ -412,9 +532,9 @@ class EpisodeRunner:
                 if math.sqrt(d @ d) > drop:  # np.linalg.norm's numbers
                     return False
 
-    def release(self, grasp: Grasp | None, q_back: Array) -> None:
-        """Forces off, the active tips back along their normals and up, the fingers to ``q_back``; then
-        wait (at most ``settle_time``) for the object to rest."""
+    def release(self, grasp: Grasp | None, q_back: Array | None) -> None:
+        """Forces off, the active tips back along their normals and up, the fingers to ``q_back`` (None: they
+        stay there, above the object); then wait (at most ``settle_time``) for the object to rest."""
         q = self.sim.joint_positions().copy()
         self.sim.grasped(None)
         if grasp is not None:
@@ -432,16 +552,18 @@ class EpisodeRunner:
             if legs:
                 self.free_move([q, legs[0]], self.o.approach_time)
                 q = legs[0]
-            if len(legs) > 1 and self.o.free_motion(self.sim.obj.name) is None:
+            if len(legs) > 1 and (self.o.free_motion(self.sim.obj.name) is None or q_back is None):
                 self.free_move([q, legs[1]], self.o.approach_time)
                 q = legs[1]
             elif len(legs) > 1:  # up and home in one move
                 self.free_move([q, legs[1], q_back], 2 * self.o.approach_time)
                 q = q_back
-        self.free_move([q, q_back], 2 * self.o.approach_time)
+        if q_back is not None:
+            self.free_move([q, q_back], 2 * self.o.approach_time)
+            q = q_back
         t_end = self.steps * self.dt + self.o.settle_time
         while self.steps * self.dt < t_end:
-            self.step(q_back)
+            self.step(q)
             v = self.sim.object_velocity()
             if math.sqrt(v @ v) < 0.01:  # np.linalg.norm's numbers
                 break
@@ -560,6 +682,7 @@ class EpisodeRunner:
 
     def _run(self) -> None:
         q_home = self.sim.joint_positions().copy()
+        q_step = q_home if self.o.home_between_steps else None  # where the fingers go after a preliminary step
         final_goal = self.goal
         uncounted = 0  # plans from outside the workspace (they do not count towards max_plans)
         while len(self.plans) - uncounted < self.o.max_plans:
@@ -603,7 +726,7 @@ class EpisodeRunner:
                 if plan.set_down_pose is not None:  # a regrasp: set the object down, then plan again
                     if self.place(ex, float(plan.positions[-1][2] - plan.set_down_pose.position[2])):
                         self.log("set down for a regrasp")
-                        self.release(ex.grasp, q_home)
+                        self.release(ex.grasp, q_step)
                         self.set_down = True
                         continue
                 elif self.goal_is_carried(target):
@@ -613,7 +736,7 @@ class EpisodeRunner:
                         kept, q_held, held = self.hold_adjusting(ex, above, self.o.place_adjust_time,
                                                                  self.o.place_tolerance, horizontal=True)
                     if kept and self.place(ex, self.o.carry_height, q_held, held):
-                        self.release(ex.grasp, q_home)
+                        self.release(ex.grasp, q_step if centring else q_home)
                         if centring:
                             continue
                         self.log("placed at the goal; waiting")
@@ -622,7 +745,7 @@ class EpisodeRunner:
                         continue
                 elif centring:
                     self.log("at the centre; releasing")
-                    self.release(ex.grasp, q_home)
+                    self.release(ex.grasp, q_step)
                     continue
                 else:
                     self.log("trajectory done; holding")

@@ -227,14 +227,16 @@ class CollisionModel:
         return qa, gd
 
     def in_collision(
-        self, q: ArrayLike, object_pose: Pose | None = None, allowed: Iterable[Iterable[str]] | None = None
+        self, q: ArrayLike, object_pose: Pose | None = None, allowed: Iterable[Iterable[str]] | None = None,
+        wall: bool = True,
     ) -> bool:
-        """True when any checked pair collides or a link crosses the arena wall.
+        """True when any checked pair collides or (with ``wall``) a link crosses the arena wall.
 
         Args:
             q: (9,) joint positions [rad].
             object_pose: the object's :class:`~rrc_opt.Pose`, or None for no object.
             allowed: pairs of geometry names to skip (see :meth:`tip_contacts`).
+            wall: check the links against the arena wall too.
         """
         # The body of _update and _compute, inlined: this is the planners' inner loop.
         qa = as_array(q, (9,), "q")
@@ -253,6 +255,8 @@ class CollisionModel:
             M.translation = object_pose.position
         if pin.computeCollisions(self.geom_model, gd, True):
             return True
+        if not wall:
+            return False
         oMi = d.oMi
         penetration = self.wall.penetration
         ba, bb, br = self._wall_bound_np
