@@ -84,6 +84,8 @@ class EpisodeOptions:
             default, the cube only, is measured: straight plans brought the cube to its goal sooner at every
             level, while the cuboid, grasped far from the centre, dropped more at levels 3 and 4 (see
             README's figures).
+        direct_budget: planning budget [s] of a plan straight to the goal (``direct_first``; None: the plan
+            options' budget).
         carry_height: a goal on the floor (level 1, and move-to-centre) is planned this much [m] higher; the
             object is then lowered onto the floor and released (0: plan along the floor).
         place_adjust_time: before an object carried to a goal on the floor is lowered, the tips are adjusted
@@ -164,6 +166,7 @@ class EpisodeOptions:
     max_preliminary: int = 5
     direct_first: bool | tuple[str, ...] = ("cube",)
     direct_tolerance: float = 0.05
+    direct_budget: float | None = None
     control_period: float = 0.005
     scene: SceneOptions = field(default_factory=SceneOptions)
     platform: str = "mujoco"
@@ -202,6 +205,7 @@ class EpisodeOptions:
                              "contact_settle", "direct_tolerance", "place_adjust_time",
                              "place_tolerance"), number),
             centre_radius=optional_number, align_tolerance=optional_number,
+            direct_budget=partial(optional_number, strict=True),
             tip_gain=fraction, drop_friction_factor=partial(number, strict=True, high=1.0),
             min_friction_share=partial(number, strict=True, high=1.0), firmer_after=partial(integer, low=1),
             firmer_levels=_levels,

@@ -306,13 +306,21 @@ class EpisodeRunner:
         sim = self.sim
         return State(sim.joint_positions().copy(), sim.joint_velocities().copy(), sim.object_pose(), sim.obj)
 
-    def plan(self, goal: Goal, preliminary: bool = False) -> Plan:
+    def plan(self, goal: Goal, preliminary: bool = False, direct: bool = False) -> Plan:
+        """A plan from the current state to ``goal``; ``preliminary``: a move-to-centre or align step;
+        ``direct``: a try straight to the goal (see ``EpisodeOptions.direct_first``), kept only when it ends
+        within ``direct_tolerance`` of it: its goal regions no larger than that, its budget at most
+        ``direct_budget``."""
         k = len(self.plans)
         # After a set-down for a regrasp, plan straight on (no regrasp after a regrasp); move-to-centre and
         # align steps are single grasps (on a failure the next plan starts from where the object lies).
         opts = dataclasses.replace(self.o.plan, seed=self.o.plan.seed + 1000 * k)
         if self.set_down or preliminary:
             opts = dataclasses.replace(opts, regrasp="never")
+        if direct:
+            budget = opts.budget if self.o.direct_budget is None else min(opts.budget, self.o.direct_budget)
+            opts = dataclasses.replace(opts, budget=budget, tolerance_max=max(
+                opts.tolerance_min, min(opts.tolerance_max, self.o.direct_tolerance)))
         t = time.perf_counter()
         plan = self.planner.plan(self.state(), goal, options=opts)
         dt = time.perf_counter() - t
@@ -694,7 +702,7 @@ class EpisodeRunner:
                       and self.preliminary_target(final_goal) is not None)
             target = final_goal if direct else self.preliminary_goal(final_goal)
             centring = target is not final_goal
-            plan = self.plan(self.carried(target), centring)
+            plan = self.plan(self.carried(target), centring, direct)
             if direct and plan.status not in ("at_goal", "start_infeasible") and not (
                     plan.found and plan.cost <= self.o.direct_tolerance):
                 # Not from here: move-to-centre or align next (this plan does not count towards max_plans).
