@@ -85,7 +85,7 @@ def test_a_cuboid_where_no_grasp_exists_is_pushed_and_grasped():
     events = [e for _, e in res.events]
     assert any(e.startswith("push 1:") for e in events)
     t_grasp = [t for t, e in res.events if e == "grasped"]
-    assert t_grasp and t_grasp[0] < 15.0
+    assert t_grasp and t_grasp[0] < 10.0
     assert np.hypot(*res.final_pose.position[:2]) < np.hypot(*STUCK.position[:2]) - 0.03
     # Without pushes the loop only waits: the object is never grasped.
     idle = plan_and_execute(state, goal, options=EpisodeOptions(duration=8.0, stop_at="grasped",
