@@ -65,9 +65,11 @@ class EpisodeOptions:
         tip_gain: share of the remaining position error corrected per adjustment.
         tip_rotation_gain: share of the remaining orientation error corrected per adjustment (level 4 only).
         tip_max_rotation: largest turn of the tips per adjustment [rad].
-        tip_max_shift: largest move of the tips per adjustment [m]: an object held centimetres from its
-            goal (a plan that ended short of it) is moved there in steps, each small enough for the joints
-            to follow (a larger one was refused, and the object stayed where the plan left it).
+        tip_max_shift: largest move of the tips per adjustment [m] (None: no limit). With a limit, an object
+            held centimetres from its goal (a plan that ended short of it) is moved there in steps small
+            enough for the joints to follow; without, such a step is refused (more than 0.2 rad at a joint)
+            and the object stays where the plan left it. Off by default: 1 cm cost the cube -0.2k +- 0.2k
+            (level 3) and -0.3k +- 0.2k (level 4) over 20 seeds and changed nothing else (see README).
         count_planning_time: hold the robot still for as long as each plan took on its planning clock (the
             plan options' ``clock``: by default the modelled time of its work, so that episodes are
             deterministic; ``PlanOptions(clock="wall")`` for the measured wall time).
@@ -156,7 +158,7 @@ class EpisodeOptions:
     tip_gain: float = 0.5
     tip_rotation_gain: float = 0.5
     tip_max_rotation: float = 0.1
-    tip_max_shift: float = 0.01
+    tip_max_shift: float | None = None
     count_planning_time: bool = True
     centre_radius: float | None = 0.06
     align_tolerance: float | None = 0.05
@@ -200,7 +202,7 @@ class EpisodeOptions:
             motion_timing=partial(instance, cls=TimingOptions, allow_none=True),
             control_period=partial(number, strict=True, high=MAX_CONTROL_PERIOD),
             **dict.fromkeys(("duration", "approach_time", "grasp_ramp", "drop_distance", "settle_time"), positive),
-            tip_max_shift=partial(number, strict=True),
+            tip_max_shift=partial(optional_number, strict=True),
             **dict.fromkeys(("approach_clearance", "approach_lift", "tip_period", "carry_height", "tip_max_rotation",
                              "contact_settle", "direct_tolerance", "place_adjust_time",
                              "place_tolerance"), number),

@@ -488,9 +488,10 @@ class EpisodeRunner:
                     and sim.pose_confidence >= self.o.min_pose_confidence):
                 adjust_at += period
                 shift = self.o.tip_gain * e
+                cap = self.o.tip_max_shift
                 size = math.sqrt(shift @ shift)
-                if size > self.o.tip_max_shift:  # far from the target (a plan that ended short): in steps
-                    shift *= self.o.tip_max_shift / size
+                if cap is not None and size > cap:  # far from the target (a plan that ended short): in steps
+                    shift *= cap / size
                 tips = self.robot.fingertip_positions(q_ref)
                 quat = held.orientation
                 if turn > 0:  # turn the tips about the object's centre
