@@ -115,7 +115,7 @@ def test_goal_json_in_both_formats_is_read_and_written_back_unchanged(level, tmp
 
 
 def test_an_episode_runs_on_pybullet_and_its_reward_is_the_organisers_cost(cube_platform):
-    """3 s at level 4: grasped and carried without a false drop (the pose seen is late), and the reward is
+    """4 s at level 4: grasped and carried without a false drop (the pose seen is late), and the reward is
     minus the organisers' evaluate_state summed over every step, on the true pose."""
     state, goal = episode_problem("cube", 4, 0)
     rows = []
@@ -127,11 +127,11 @@ def test_an_episode_runs_on_pybullet_and_its_reward_is_the_organisers_cost(cube_
 
     cube_platform.advance = recording
     try:
-        res = plan_and_execute(state, goal, options=EpisodeOptions(duration=3.0, plan=PlanOptions(seed=0)),
+        res = plan_and_execute(state, goal, options=EpisodeOptions(duration=4.0, plan=PlanOptions(seed=0)),
                                platform=cube_platform)
     finally:
         del cube_platform.advance
-    assert res.steps == 3000 and len(rows) == 3000
+    assert res.steps == 4000 and len(rows) == 4000
     assert any(text == "grasped" for _, text in res.events) and res.drops == 0
     theirs_goal = move_cube.Pose(goal.pose.position, goal.pose.orientation)
     theirs = [move_cube.evaluate_state(theirs_goal, move_cube.Pose(r[:3], np.r_[r[4:7], r[3]]), 4) for r in rows]

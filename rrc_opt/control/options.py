@@ -56,7 +56,9 @@ class EpisodeOptions:
         approach_clearance: distance [m] of the pre-grasp fingertips from the contacts, along the normals.
         approach_lift: height [m] above the pre-grasp points the fingertips come from.
         grasp_ramp: time [s] over which the fingertip forces ramp up (and down when releasing).
-        contact_settle: time [s] the fingertips rest on their contacts before the forces ramp up.
+        contact_settle: time [s] the fingertips rest on their contacts before the forces ramp up. The
+            defaults (0.05 s and 0.1 s, from 0.2 s each) are measured: over 20 seeds per object and level no
+            cell got worse beyond its spread, the cube's level 2 gained +0.14k +- 0.03k (see README).
         drop_distance: object position error [m] beyond which the object counts as dropped.
         settle_time: longest wait [s] for the object to come to rest after a drop.
         max_plans: plans per episode at most (plans from an object outside the workspace, e.g. lying on a
@@ -149,8 +151,8 @@ class EpisodeOptions:
     timed_moves: bool | tuple[str, ...] = ("cube",)
     approach_clearance: float = 0.03
     approach_lift: float = 0.05
-    grasp_ramp: float = 0.2
-    contact_settle: float = 0.2
+    grasp_ramp: float = 0.1
+    contact_settle: float = 0.05
     drop_distance: float = 0.03
     settle_time: float = 1.0
     max_plans: int = 12
