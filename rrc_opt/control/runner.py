@@ -359,7 +359,7 @@ class EpisodeRunner:
             self.step(q, grasp=grasp, force_scale=(i + k) / n, n=k)
         self.sim.grasped(grasp.active)
 
-    def over(self, q: Array, pose: Pose, above: Array, pre: Array, active: Array,
+    def over(self, q: Array, pose: Pose, above: Array, pre: Array, active: NDArray[np.bool_],
              tip_radius: float) -> _FreePath | None:
         """An approach from ``q`` (9,) to the fingertip points ``above`` and ``pre`` (each (3, 3) [m]) of the
         ``active`` fingers over the object at ``pose``: up from where the tips are, across and down, the tips'
@@ -409,7 +409,7 @@ class EpisodeRunner:
             pre[k], above[k] = pk, ak
         return tips, pre, above
 
-    def via(self, q: Array, targets: tuple[Array, ...], active: Array) -> list[Array]:
+    def via(self, q: Array, targets: tuple[Array, ...], active: NDArray[np.bool_]) -> list[Array]:
         """Joint positions from ``q`` (9,) through the fingertip ``targets`` (each (3, 3) [m]) of the
         ``active`` fingers (the others stay), each finger's solved by IK from its one before; a finger whose
         target is out of reach stays where it was for that one."""
@@ -567,7 +567,7 @@ class EpisodeRunner:
             if len(legs) > 1 and (self.o.free_motion(self.sim.obj.name) is None or q_back is None):
                 self.free_move([q, legs[1]], self.o.approach_time)
                 q = legs[1]
-            elif len(legs) > 1:  # up and home in one move
+            elif len(legs) > 1 and q_back is not None:  # up and home in one move
                 self.free_move([q, legs[1], q_back], 2 * self.o.approach_time)
                 q = q_back
         if q_back is not None:
