@@ -94,7 +94,7 @@ def test_rrt_options(args):
     "n_random": fz.integer(0, 50, cap=10_000), "edge_margin": fz.optional(fz.number(0.0, 0.01)),
     "use_heuristics": fz.flag(), "allow_partial": fz.flag(), "pinch_offset": fz.optional(fz.number(0.0, 0.01)),
     "partial_penalty": fz.number(0.0, 10.0),
-    "floor_tolerance": fz.number(0.0, 0.01), "require_force_closure": fz.flag(),
+    "floor_tolerance": fz.number(0.0, 0.01), "require_force_closure": fz.flag(), "defer_heavy": fz.flag(),
     "max_hold_force": fz.optional(positive(10.0)), "hold_normal_force": fz.number(0.0, 5.0),
     "max_hold_torque": fz.optional(positive(1.0)), "budget": positive(5.0), "max_batches": fz.integer(0, 100),
     "n_pool": fz.integer(0, 500, cap=10_000)}))

@@ -176,6 +176,25 @@ def test_grasps_hold_the_object_within_the_force_cap(robot, sampler):
     assert n_over > 0
 
 
+def test_defer_heavy_yields_the_rejected_grasps_last(robot):
+    """With ``defer_heavy`` the grasps over ``max_hold_force`` are not lost: a batch yields the same grasps
+    as without the cap, those within it first (in the order the cap alone yields them), then those over it
+    (in score order)."""
+    pose = Pose([0.02, -0.01, CUBE.min_height])
+    cap = 1.5
+    opts = dict(max_batches=1, use_heuristics=True, n_random=0)
+    free = list(GraspSampler(robot, CUBE, GraspOptions(**opts)).sample(pose, robot.default_q, 0, budget=10.0))
+    kept = list(GraspSampler(robot, CUBE, GraspOptions(max_hold_force=cap, **opts)).sample(
+        pose, robot.default_q, 0, budget=10.0))
+    sampler = GraspSampler(robot, CUBE, GraspOptions(max_hold_force=cap, defer_heavy=True, **opts))
+    deferred = list(sampler.sample(pose, robot.default_q, 0, budget=10.0))
+    key = lambda g: (g.points.tobytes(), g.active.tobytes())  # noqa: E731
+    heavy = [g for g in free if sampler.hold_force(g, pose) > cap]
+    assert 0 < len(kept) < len(free) and heavy
+    assert [key(g) for g in deferred] == [key(g) for g in kept] + [key(g) for g in heavy]
+    assert [g.score for g in deferred[len(kept):]] == sorted(g.score for g in heavy)
+
+
 def test_scores_ordered_within_heuristic_batch(robot, sampler):
     pose = Pose([0.0, 0.0, sampler.obj.min_height])
     grasps = list(sampler.sample(pose, robot.default_q, 0, budget=1.0))

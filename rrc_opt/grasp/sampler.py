@@ -97,6 +97,8 @@ class GraspOptions:
             check. Grasps near the edge of force closure need internal forces far above the controller's
             ``max_tip_force`` (3 N); checking for 3 N makes such grasps rare but fewer grasps hold at
             both poses, so planning takes longer and regrasps more often.
+        defer_heavy: grasps over ``max_hold_force`` are not rejected but yielded after the batch's others
+            (a fallback where no lighter grasp leads to the goal).
         hold_normal_force: least normal force [N] of that test and of ``max_hold_torque``'s.
         max_hold_torque: reject grasps whose joint torques, holding the object still against gravity at
             the start pose and at the goal pose (gravity on the fingers plus the least-norm holding forces,
@@ -121,6 +123,7 @@ class GraspOptions:
     max_hold_force: float | None = None
     hold_normal_force: float = 1.0
     max_hold_torque: float | None = None
+    defer_heavy: bool = False
     budget: float = 1.0
     max_batches: int = 50
     n_pool: int = 128
@@ -132,7 +135,7 @@ class GraspOptions:
                      edge_margin=length, pinch_offset=length, max_hold_force=cap, max_hold_torque=cap,
                      partial_penalty=number, floor_tolerance=number, hold_normal_force=number,
                      budget=partial(number, strict=True), use_heuristics=flag, allow_partial=flag,
-                     require_force_closure=flag)
+                     require_force_closure=flag, defer_heavy=flag)
 
 
 class GraspSampler:
@@ -511,6 +514,7 @@ class GraspSampler:
         closure: dict[int, bool] = {}
         zmin = self.tip_radius - opts.floor_tolerance
         seen: set[tuple[int, tuple[int, ...], tuple[bool, ...]]] = set()
+        heavy: list[Grasp] = []  # over max_hold_force, yielded last (defer_heavy)
         for score, s, perm, active, q in cands:
             if clock.now() > deadline:
                 return
@@ -541,16 +545,19 @@ class GraspSampler:
                 q_goal = self.realise(grasp, goal_pose, q)
                 if q_goal is None:
                     continue
-            cap = opts.max_hold_force
-            if cap is not None:
-                at_poses = [at for at in (pose, goal_pose) if at is not None]
-                clock.charge("hold_force", len(at_poses))
-                if any(self.hold_force(grasp, at) > cap for at in at_poses):
-                    continue
             tcap = opts.max_hold_torque
             if tcap is not None:
                 at = [(pose, q)] + ([] if goal_pose is None or q_goal is None else [(goal_pose, q_goal)])
                 clock.charge("hold_force", len(at))
                 if any(self.hold_torque(grasp, pz, qz) > tcap for pz, qz in at):
                     continue
+            cap = opts.max_hold_force
+            if cap is not None:
+                at_poses = [at for at in (pose, goal_pose) if at is not None]
+                clock.charge("hold_force", len(at_poses))
+                if any(self.hold_force(grasp, at) > cap for at in at_poses):
+                    if opts.defer_heavy:
+                        heavy.append(grasp)
+                    continue
             yield grasp
+        yield from heavy
