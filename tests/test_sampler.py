@@ -162,7 +162,8 @@ def test_grasps_hold_the_object_within_the_force_cap(robot, sampler):
     rng = np.random.default_rng(21)
     cap = 3.0
     free = GraspSampler(robot, sampler.obj, GraspOptions(max_hold_force=None), collision=sampler.collision)
-    capped = GraspSampler(robot, sampler.obj, GraspOptions(max_hold_force=cap), collision=sampler.collision)
+    capped = GraspSampler(robot, sampler.obj, GraspOptions(max_hold_force=cap, defer_heavy=False),
+                          collision=sampler.collision)
     n_over = n_checked = 0
     for pose in poses_for(sampler.obj, rng, 8):
         for g in itertools.islice(free.sample(pose, robot.default_q, rng, budget=5.0), 12):
@@ -183,8 +184,9 @@ def test_defer_heavy_yields_the_rejected_grasps_last(robot):
     pose = Pose([0.02, -0.01, CUBE.min_height])
     cap = 1.5
     opts = dict(max_batches=1, use_heuristics=True, n_random=0)
-    free = list(GraspSampler(robot, CUBE, GraspOptions(**opts)).sample(pose, robot.default_q, 0, budget=10.0))
-    kept = list(GraspSampler(robot, CUBE, GraspOptions(max_hold_force=cap, **opts)).sample(
+    free = list(GraspSampler(robot, CUBE, GraspOptions(max_hold_force=None, **opts)).sample(
+        pose, robot.default_q, 0, budget=10.0))
+    kept = list(GraspSampler(robot, CUBE, GraspOptions(max_hold_force=cap, defer_heavy=False, **opts)).sample(
         pose, robot.default_q, 0, budget=10.0))
     sampler = GraspSampler(robot, CUBE, GraspOptions(max_hold_force=cap, defer_heavy=True, **opts))
     deferred = list(sampler.sample(pose, robot.default_q, 0, budget=10.0))

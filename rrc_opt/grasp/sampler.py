@@ -93,12 +93,15 @@ class GraspOptions:
         max_hold_force: reject grasps that cannot hold the object still against gravity, at the start
             pose and the goal pose, with fingertip forces of at most this much [N] each, every one
             pushing with at least ``hold_normal_force`` (the least-norm forces of
-            :class:`~rrc_opt.grasp.WrenchDistributor`, as the controller asks for); None (default): no
-            check. Grasps near the edge of force closure need internal forces far above the controller's
-            ``max_tip_force`` (3 N); checking for 3 N makes such grasps rare but fewer grasps hold at
-            both poses, so planning takes longer and regrasps more often.
+            :class:`~rrc_opt.grasp.WrenchDistributor`, as the controller asks for); None: no check.
+            Grasps near the edge of force closure need internal forces far above the controller's
+            ``max_tip_force`` (3 N, the default here); scaled down to it, their forces no longer carry the
+            object, which turns in the grasp. Rejecting them leaves fewer grasps that hold at both poses
+            (the cube's level 4 lost -5.4k over 20 seeds); with ``defer_heavy`` (the default) they are
+            tried last instead (no cell worse, +0.15k at the cube's level 3 and +0.33k at the cuboid's
+            level 2; see README).
         defer_heavy: grasps over ``max_hold_force`` are not rejected but yielded after the batch's others
-            (a fallback where no lighter grasp leads to the goal).
+            (a fallback where no lighter grasp leads to the goal; False: rejected).
         hold_normal_force: least normal force [N] of that test and of ``max_hold_torque``'s.
         max_hold_torque: reject grasps whose joint torques, holding the object still against gravity at
             the start pose and at the goal pose (gravity on the fingers plus the least-norm holding forces,
@@ -120,10 +123,10 @@ class GraspOptions:
     partial_penalty: float = 3.0
     floor_tolerance: float = 0.002
     require_force_closure: bool = True
-    max_hold_force: float | None = None
+    max_hold_force: float | None = 3.0
     hold_normal_force: float = 1.0
     max_hold_torque: float | None = None
-    defer_heavy: bool = False
+    defer_heavy: bool = True
     budget: float = 1.0
     max_batches: int = 50
     n_pool: int = 128
