@@ -162,7 +162,8 @@ class EpisodeRunner:
         self.set_down = False  # the object was set down for a regrasp (and not dropped since)
         self.t_plan = 0.0  # planning wall time [s]
         self.planning_time = 0.0  # simulated time [s] charged for planning
-        self._floor_pairs: frozenset[frozenset[str]] | None = None  # the collision pairs an approach may touch
+        # The collision pairs an approach may touch: those with the floor.
+        self._floor_pairs = frozenset(frozenset(p) for p in planner.collision.pairs if "floor" in p)
 
     # -------------------------------------------------------------- stepping
     def log(self, text: str, final: bool = False) -> None:
@@ -294,10 +295,7 @@ class EpisodeRunner:
     def touches(self, path: _FreePath, pose: Pose) -> bool:
         """Whether a finger of the move ``path`` hits the object at ``pose`` or another finger on the way
         (the capsule model, every :data:`_ROUTE_CHECK` s of the move; the floor and the wall not counted)."""
-        collision = self.planner.collision
-        if self._floor_pairs is None:
-            self._floor_pairs = frozenset(frozenset(p) for p in collision.pairs if "floor" in p)
-        allowed = self._floor_pairs
+        collision, allowed = self.planner.collision, self._floor_pairs
         return any(collision.in_collision(q, pose, allowed, wall=False)
                    for q in path.configurations(max(1, int(round(_ROUTE_CHECK / self.dt)))))
 
@@ -350,8 +348,12 @@ class EpisodeRunner:
         # grasp sampler's floor_tolerance) at the pre-grasp points' height, and down while they settle.
         low = act & (tips[:, 2] < pre[:, 2] - 1e-4)
         tips[low, 2] = pre[low, 2]
-        inside = self.via(path.qs[-1], (tips,), act) if low.any() else []
-        self.free_move([path.qs[-1], inside[-1] if len(inside) > 1 else q1], self.o.approach_time)
+        end = q1
+        if low.any():
+            inside = self.via(path.qs[-1], (tips,), act)
+            if len(inside) > 1:
+                end = inside[-1]
+        self.free_move([path.qs[-1], end], self.o.approach_time)
         q = q1
         self.hold(q, self.o.contact_settle)  # let the tips settle on the contacts
         n = max(1, int(round(self.o.grasp_ramp / self.dt)))
