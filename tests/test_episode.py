@@ -269,3 +269,24 @@ def test_the_approach_reaches_the_contacts_without_moving_the_object(robot, obj,
     tips = robot.fingertip_positions(scene.joint_positions())
     err = np.linalg.norm(tips - plan.grasp.tip_targets(start), axis=1)[plan.grasp.active]
     assert err.max() < 0.004, err
+
+
+def test_an_object_held_in_the_goal_region_is_not_let_go(robot):
+    """Cube level 4 #0 is held at its goal from about 10 s. The tips' adjustments of a fraction of a millimetre
+    are not followed by the object, and the pose the reference holds it at moves on without it; at 26.45 s it
+    lay 3 cm from that pose with the object itself at the goal (cost 0.0006), and the loop let go of it. No drop
+    is counted while the object is in the goal region, and it is still there at the end."""
+    from rrc_opt.control.runner import REACH_COST
+    from rrc_opt.evaluation.problems import episode_problem
+
+    state, goal = episode_problem("cube", 4, 0)
+    res = plan_and_execute(state, goal, options=EpisodeOptions(duration=28.0, plan=PlanOptions(seed=0)),
+                           platform=build_scene("cube"))
+    t, cost = res.cost_trace[:, 0], res.cost_trace[:, 1]
+    held_from = max(s for s, e in res.events if e.startswith("trajectory done"))
+    assert held_from < 20.0
+    for s, e in res.events:
+        if e.startswith("object dropped"):
+            assert cost[np.searchsorted(t, s) - 1] > REACH_COST, (s, e)
+    assert res.final_cost <= REACH_COST
+    assert np.all(cost[t > held_from + 5.0] <= REACH_COST)

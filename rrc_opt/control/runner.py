@@ -455,15 +455,21 @@ class EpisodeRunner:
 
     def hold_at_goal(self, ex: _Executable) -> bool:
         """Hold until the episode ends, adjusting the tips; False when the object was dropped."""
-        return self.hold_adjusting(ex, self.goal.pose.position)[0]
+        return self.hold_adjusting(ex, self.goal.pose.position, at_goal=True)[0]
 
     def hold_adjusting(self, ex: _Executable, target: Array, max_time: float | None = None,
-                       tolerance: float = 0.0, horizontal: bool = False) -> tuple[bool, Array, Pose]:
+                       tolerance: float = 0.0, horizontal: bool = False,
+                       at_goal: bool = False) -> tuple[bool, Array, Pose]:
         """Hold the object, adjusting the tips towards ``target`` (3,) [m] (and at level 4 turning it towards
         the goal's orientation) every ``tip_period``; until the episode ends or, with ``max_time`` [s], until
         a pose taken after the last adjustment lies within ``tolerance`` [m] of ``target`` or the time is over;
         ``horizontal``: only the horizontal error counts and is corrected. Returns (False when the object was
-        dropped, the tips' joint reference, the pose they hold the object at)."""
+        dropped, the tips' joint reference, the pose they hold the object at).
+
+        The object counts as dropped when it lies more than ``drop_distance`` from the pose the tips' reference
+        holds it at, unless (``at_goal``) it lies in the goal region (RRC cost at most :data:`REACH_COST`):
+        there, letting go cannot help, and where the object does not follow adjustments of a fraction of a
+        millimetre, the reference moves on without it."""
         g = ex.grasp
         q_ref = ex.end_q
         held = Pose(*ex.end_pose)  # where the tips' reference holds the object
@@ -479,7 +485,8 @@ class EpisodeRunner:
             if round(sim.observed_at / self.dt) <= adjusted:  # a pose taken before that (a camera's is late)
                 continue
             d = pose.position - held.position
-            if math.sqrt(d @ d) > drop:  # np.linalg.norm's numbers
+            if math.sqrt(d @ d) > drop and not (  # np.linalg.norm's numbers
+                    at_goal and self.cost(pose.position, pose.orientation) <= REACH_COST):
                 return False, q_ref, held
             e = target - pose.position
             if horizontal:
