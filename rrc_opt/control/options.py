@@ -89,7 +89,9 @@ class EpisodeOptions:
             level, while the cuboid, grasped far from the centre, dropped more at levels 3 and 4 (see
             README's figures).
         direct_budget: planning budget [s] of a plan straight to the goal (``direct_first``; None: the plan
-            options' budget).
+            options' budget). The default, 0.3 s, is measured: such plans, where they succeed, take 0.15-0.3 s
+            of modelled planning time; where they fail, they used the whole 1 s budget (17 of 20 cube level-4
+            episodes), and the robot stood still for it (README's figures).
         carry_height: a goal on the floor (level 1, and move-to-centre) is planned this much [m] higher; the
             object is then lowered onto the floor and released (0: plan along the floor).
         place_adjust_time: before an object carried to a goal on the floor is lowered, the tips are adjusted
@@ -170,7 +172,7 @@ class EpisodeOptions:
     max_preliminary: int = 5
     direct_first: bool | tuple[str, ...] = ("cube",)
     direct_tolerance: float = 0.05
-    direct_budget: float | None = None
+    direct_budget: float | None = 0.3
     control_period: float = 0.005
     scene: SceneOptions = field(default_factory=SceneOptions)
     platform: str = "mujoco"
