@@ -68,6 +68,28 @@ def test_smooth_timing_closed_form():
     np.testing.assert_allclose(traj.dq(T / 2), 1.875 / T * (q1 - q0), atol=1e-14)
 
 
+def test_retimed_is_the_same_path_on_the_minimum_jerk_law():
+    """A grid-timed trajectory retimed to T: the path of the original at every s, the minimum-jerk law's
+    closed form in time (s(T / 2) = 1 / 2, sd(T / 2) = 1.875 / T), at rest at both ends."""
+    traj = line_trajectory(grid=np.array([0.0, 0.5, 1.0]), sd=np.array([0.0, 1.0, 0.0]))[0]
+    T = 0.5
+    fast = traj.retimed(T)
+    assert fast.duration == T and traj.duration == pytest.approx(2.0)
+    t = np.linspace(0.0, T, 23)
+    s = fast.path_state(t)[0]
+    np.testing.assert_allclose(fast.q(t), traj.q(traj.time_at(s)), atol=1e-9)
+    p_fast, r_fast = fast.object_pose(t)
+    p, r = traj.object_pose(traj.time_at(s))
+    np.testing.assert_allclose(p_fast, p, atol=1e-9)
+    np.testing.assert_allclose(np.abs(np.sum(r_fast * r, axis=1)), 1.0, atol=1e-9)
+    s_mid, sd_mid, _ = fast.path_state(T / 2)
+    assert s_mid == pytest.approx(0.5, abs=1e-15) and sd_mid == pytest.approx(1.875 / T, abs=1e-12)
+    np.testing.assert_allclose(fast.dq(np.array([0.0, T])), 0.0, atol=1e-14)
+    for bad in (0.0, -1.0, math.nan, "1"):
+        with pytest.raises(InvalidInputError):
+            traj.retimed(bad)
+
+
 def test_constructor_needs_one_timing():
     grid, sd = np.array([0.0, 0.5, 1.0]), np.array([0.0, 1.0, 0.0])
     for timing in ({}, {"grid": grid}, {"sd": sd}, {"grid": grid, "sd": sd, "smooth_duration": 1.0},

@@ -123,6 +123,12 @@ class Trajectory:
         self.waypoint_parameters = waypoint_parameters
         self.waypoint_times = self.time_at(waypoint_parameters)
 
+    def retimed(self, duration: float) -> Trajectory:
+        """The same path on the minimum-jerk law of ``duration`` [s] (> 0): rest to rest, ``ddq`` continuous.
+        For motions of a chosen length (the limits of the original timing are not checked)."""
+        d = number(duration, "duration [s]", strict=True)
+        return Trajectory(self._q, self._p, self._knots, self._quat, self.waypoint_parameters, smooth_duration=d)
+
     # ---------------------------------------------------------------- path parameter
     def path_state(self, t: ArrayLike) -> tuple[Array, Array, Array]:
         """Path parameter ``s``, ``sd`` [1/s], ``sdd`` [1/s^2] at times ``t`` (scalar or (m,)) [s]."""
