@@ -290,3 +290,35 @@ def test_an_object_held_in_the_goal_region_is_not_let_go(robot):
             assert cost[np.searchsorted(t, s) - 1] > REACH_COST, (s, e)
     assert res.final_cost <= REACH_COST
     assert np.all(cost[t > held_from + 5.0] <= REACH_COST)
+
+
+def test_a_plan_made_during_a_release_is_charged_what_is_left_of_its_time():
+    """Cube level 4 #10 aligns in steps, releasing the cube at the centre between them. The plan after a
+    release is made from the state as the forces went off and runs while the fingers go home: the robot then
+    waits only for the planning time left after the release, and the planning time charged over the episode
+    is that of every plan less what ran during the releases."""
+    import re
+
+    from rrc_opt.evaluation.problems import episode_problem
+
+    state, goal = episode_problem("cube", 4, 10)
+    res = plan_and_execute(state, goal, options=EpisodeOptions(duration=4.0, plan=PlanOptions(seed=10)),
+                           platform=build_scene("cube"))
+    waits, ahead = [], 0
+    for t, e in res.events:
+        m = re.match(r"plan \d+: .*, (\d+) ms(?: \((\d+) ms after the release\))?$", e)
+        if m is None:
+            continue
+        work = int(m.group(1)) / 1e3
+        if m.group(2) is None:
+            waits.append(work)
+            continue
+        ahead += 1
+        released = [s for s, f in res.events if s <= t and f.startswith("at the centre; releasing")][-1]
+        took = t - released  # the release, from the forces going off to the plan
+        assert took > 0.3
+        assert int(m.group(2)) / 1e3 == pytest.approx(max(0.0, work - took), abs=1.5e-3)
+        waits.append(int(m.group(2)) / 1e3)
+    assert ahead >= 1
+    assert res.planning_time == pytest.approx(sum(waits), abs=2e-3 * len(waits))
+    assert res.planning_time < sum(p.stats.work_time for p in res.plans) - 0.2

@@ -138,6 +138,9 @@ class EpisodeOptions:
         firmer_levels: the levels whose episodes get the firmer grip. Not level 4 by default: there the
             object drops as it turns in the grasp, and squeezing harder made it drop more (cube level 4, 20
             seeds: -3.7k ± 2.2k, seeds #4, #9, #19 from 2 drops to 6-10).
+        plan_during_release: after a move-to-centre, align or set-down step, the next plan is made while the
+            fingers let go and go home, from the state as they let go (see
+            :meth:`~.runner.EpisodeRunner.release_for_next`); False: after the release, from the state then.
         home_between_steps: after a move-to-centre, align or set-down step the fingers go home before the
             next approach (False: they stay where they backed off to, above the object, and the next approach
             starts from there).
@@ -187,6 +190,7 @@ class EpisodeOptions:
     firmer_after: int = 2
     firmer_levels: tuple[int, ...] = (1, 2, 3)
     home_between_steps: bool = True
+    plan_during_release: bool = True
     stop_at: str | None = None
 
     def goes_direct(self, obj: str) -> bool:
@@ -216,7 +220,8 @@ class EpisodeOptions:
             min_friction_share=partial(number, strict=True, high=1.0), firmer_after=partial(integer, low=1),
             firmer_levels=_levels,
             tip_rotation_gain=fraction, max_plans=partial(integer, low=1), max_preliminary=integer,
-            count_planning_time=flag, home_between_steps=flag, direct_first=_object_switch, timed_moves=_object_switch,
+            count_planning_time=flag, home_between_steps=flag, plan_during_release=flag,
+            direct_first=_object_switch, timed_moves=_object_switch,
             platform=partial(choice, choices=PLATFORMS), observation=_observation,
             noise_seed=_optional_integer, randomise=_randomisation, faults=_faults, min_pose_confidence=fraction,
         )

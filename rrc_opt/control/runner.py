@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from ..clock import WorkClock
-from ..geometry import Pose, rotation_error
+from ..geometry import Pose, rotation_angle, rotation_error
 from ..grasp.grasp import Grasp
 from ..model.platform import Platform
 from ..model.trifinger import TriFinger
@@ -55,6 +55,11 @@ _OVER_CLEARANCE = 0.02
 """Height [m] of the fingertip spheres above the object's top on an approach over it."""
 _ROUTE_CHECK = 0.005
 """Period [s] at which an approach is checked for collisions."""
+_AHEAD_DISTANCE = 0.002
+"""Largest move [m] of a released object, from the forces going off to the next plan, for which that plan may
+be the one made from where it lay then (``EpisodeOptions.plan_during_release``)."""
+_AHEAD_ANGLE = math.radians(2.0)
+"""Largest turn [rad] of it, likewise."""
 
 
 def orientation_correction(pose: Pose, goal: Goal) -> Array:
@@ -67,6 +72,13 @@ def orientation_correction(pose: Pose, goal: Goal) -> Array:
     s = float(np.linalg.norm(axis))
     angle = math.atan2(s, float(a @ b))
     return np.asarray(axis * (angle / s), dtype=float) if s > 1e-9 else np.zeros(3)
+
+
+def _moved_less(a: Pose, b: Pose) -> bool:
+    """Whether ``b`` lies within :data:`_AHEAD_DISTANCE` and :data:`_AHEAD_ANGLE` of ``a``."""
+    d = b.position - a.position
+    turn = float(rotation_angle(a.orientation, b.orientation))
+    return math.sqrt(d @ d) <= _AHEAD_DISTANCE and turn <= _AHEAD_ANGLE
 
 
 class EpisodeOver(Exception):
@@ -162,6 +174,9 @@ class EpisodeRunner:
         self.set_down = False  # the object was set down for a regrasp (and not dropped since)
         self.t_plan = 0.0  # planning wall time [s]
         self.planning_time = 0.0  # simulated time [s] charged for planning
+        # The state the next plan is made from, taken as the forces went off at a release, and how long the
+        # release took [s] (plan_during_release); None: the next plan starts from the state it finds.
+        self.ahead: tuple[State, float] | None = None
         # The collision pairs an approach may touch: those with the floor.
         self._floor_pairs = frozenset(frozenset(p) for p in planner.collision.pairs if "floor" in p)
 
@@ -319,16 +334,24 @@ class EpisodeRunner:
             budget = opts.budget if self.o.direct_budget is None else min(opts.budget, self.o.direct_budget)
             opts = dataclasses.replace(opts, budget=budget, tolerance_max=max(
                 opts.tolerance_min, min(opts.tolerance_max, self.o.direct_tolerance)))
+        state, overlap = self.state(), 0.0
+        if self.ahead is not None:  # made during the release, from where the object lay when it began
+            before, took = self.ahead
+            self.ahead = None
+            if _moved_less(before.object_pose, state.object_pose):
+                state, overlap = before, took
         t = time.perf_counter()
-        plan = self.planner.plan(self.state(), goal, options=opts)
+        plan = self.planner.plan(state, goal, options=opts)
         dt = time.perf_counter() - t
         self.t_plan += dt
         self.plans.append(plan)
+        wait = max(0.0, plan.stats.work_time - overlap)
         self.log(f"plan {k + 1}: {plan.status} by {plan.produced_by or '-'}, cost {plan.cost:.4f}, "
-                 f"{1e3 * plan.stats.work_time:.0f} ms")
-        if self.o.count_planning_time and plan.stats.work_time > 0.0:
-            self.planning_time += plan.stats.work_time
-            self.hold(self.sim.joint_positions().copy(), plan.stats.work_time)
+                 f"{1e3 * plan.stats.work_time:.0f} ms" + (f" ({1e3 * wait:.0f} ms after the release)"
+                                                          if overlap > 0.0 else ""))
+        if self.o.count_planning_time and wait > 0.0:
+            self.planning_time += wait
+            self.hold(self.sim.joint_positions().copy(), wait)
         return plan
 
     def approach(self, ex: _Executable) -> None:
@@ -589,6 +612,20 @@ class EpisodeRunner:
             if math.sqrt(v @ v) < 0.01:  # np.linalg.norm's numbers
                 break
 
+    def release_for_next(self, grasp: Grasp, q_back: Array | None) -> None:
+        """:meth:`release` before the next plan. With ``plan_during_release`` and ``q_back`` given, that plan
+        is made from the state as the forces go off (the object where it lies then, the fingers at rest at
+        ``q_back``) and runs while the fingers move away: the robot waits only for what of its planning time
+        is left after the release. It is used only where the object has moved no more than
+        :data:`_AHEAD_DISTANCE` and :data:`_AHEAD_ANGLE` since (otherwise the plan starts afresh)."""
+        if not self.o.plan_during_release or q_back is None:
+            self.release(grasp, q_back)
+            return
+        state = State(q_back.copy(), np.zeros(9), self.sim.object_pose(), self.sim.obj)
+        start = self.steps
+        self.release(grasp, q_back)
+        self.ahead = (state, (self.steps - start) * self.dt)
+
     def firmer_grip(self) -> None:
         """After a drop (from the ``firmer_after``-th on): the controller assumes less friction from now on
         (``drop_friction_factor``, down to ``min_friction_share`` of where it started), so its fingertips
@@ -747,7 +784,7 @@ class EpisodeRunner:
                 if plan.set_down_pose is not None:  # a regrasp: set the object down, then plan again
                     if self.place(ex, float(plan.positions[-1][2] - plan.set_down_pose.position[2])):
                         self.log("set down for a regrasp")
-                        self.release(ex.grasp, q_step)
+                        self.release_for_next(ex.grasp, q_step)
                         self.set_down = True
                         continue
                 elif self.goal_is_carried(target):
@@ -757,16 +794,17 @@ class EpisodeRunner:
                         kept, q_held, held = self.hold_adjusting(ex, above, self.o.place_adjust_time,
                                                                  self.o.place_tolerance, horizontal=True)
                     if kept and self.place(ex, self.o.carry_height, q_held, held):
-                        self.release(ex.grasp, q_step if centring else q_home)
                         if centring:
+                            self.release_for_next(ex.grasp, q_step)
                             continue
+                        self.release(ex.grasp, q_home)
                         self.log("placed at the goal; waiting")
                         if self.wait_released(target):
                             return
                         continue
                 elif centring:
                     self.log("at the centre; releasing")
-                    self.release(ex.grasp, q_step)
+                    self.release_for_next(ex.grasp, q_step)
                     continue
                 else:
                     self.log("trajectory done; holding")
