@@ -8,7 +8,10 @@ simulated time) on a :class:`~rrc_opt.model.platform.Platform`: the embedded MuJ
 1. **plan** a grasp and a timed trajectory from the current state
    (:meth:`~rrc_opt.planning.Planner.plan`). With ``count_planning_time`` the
    robot holds still in the simulation for as long as planning took, as the
-   real robot would;
+   real robot would; after a move-to-centre, align or set-down step
+   (``plan_during_release``), the plan is made from the state as the fingers
+   let go and runs while they go home, and the robot holds still only for
+   what is left of its time;
 2. **approach**: the active fingertips move above their pre-grasp points
    (``approach_clearance`` outside the contacts along their normals, lifted by
    ``approach_lift``; half or a quarter of both for a finger that cannot reach
