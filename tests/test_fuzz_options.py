@@ -156,7 +156,7 @@ OBJECT_SWITCH = Arg(values([True, False, np.True_, (), ("cube",), ("cube", "cubo
     "direct_budget": fz.optional(positive(2.0)), "align_tolerance": fz.optional(fz.number(0.0, 1.0)),
     "tip_gain": fraction(), "tip_rotation_gain": fraction(), "max_plans": fz.integer(1, 20),
     "max_preliminary": fz.integer(0, 10), "count_planning_time": fz.flag(),
-    "home_between_steps": fz.flag(), "platform": fz.choice(PLATFORMS),
+    "home_between_steps": fz.flag(), "plan_during_release": fz.flag(), "platform": fz.choice(PLATFORMS),
     "observation": Arg(either(values(["exact", "cube", "cuboid", "tracker"]), values([ObservationModel()])),
                        values(["camera", "Cube", None, 1, True, ObservationModel, FilterOptions()])),
     "noise_seed": fz.optional(fz.integer(0, 2**31)), "min_pose_confidence": fraction(),
