@@ -29,6 +29,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_planning.py
 	$(PY) benchmarks/rrt_vs_optimised.py
 	$(PY) benchmarks/bench_episode.py
+	$(PY) benchmarks/bench_turn.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info
