@@ -52,8 +52,9 @@ def turn(seed: int, angle: float, duration: float) -> dict | None:
     if int(plan.grasp.active.sum()) < 3 or turned < 0.8 * abs(angle):
         return None
     scene.reset(state.q, state.dq, state.object_pose)
-    runner = EpisodeRunner(scene, goal, EpisodeOptions(duration=10.0), planner)
-    scene.set_pd_gains(runner._kp, runner._kd)
+    options = EpisodeOptions(duration=10.0)
+    runner = EpisodeRunner(scene, goal, options, planner)
+    scene.set_pd_gains(options.control.kp, options.control.kd)  # as EpisodeRunner.run does
     ex = _Executable(plan, plan.grasp, plan.grasp.q, traj)
     runner.approach(ex)
     held = runner.track(ex)
