@@ -322,3 +322,48 @@ def test_a_plan_made_during_a_release_is_charged_what_is_left_of_its_time():
     assert ahead >= 1
     assert res.planning_time == pytest.approx(sum(waits), abs=2e-3 * len(waits))
     assert res.planning_time < sum(p.stats.work_time for p in res.plans) - 0.2
+
+
+def test_the_fingers_start_towards_the_first_grasp_while_the_plan_is_made(scene):
+    """Cube level 1 #10: the first plan tries one grasp, picked a few ms into its 0.3 s of planning. With
+    ``approach_while_planning`` the fingers set off towards that grasp then: the same plan is carried out,
+    grasped earlier by the planning time after the pick, and the approach no longer goes up and down again
+    from the pre-grasp points; without it, they wait for the whole plan where they are."""
+    from rrc_opt.evaluation.problems import episode_problem
+
+    state, goal = episode_problem("cube", 1, 10)
+    runs = [plan_and_execute(state, goal, options=EpisodeOptions(duration=3.0, stop_at="grasped",
+                                                                 approach_while_planning=on), platform=scene)
+            for on in (False, True)]
+    before, after = runs
+    stats = before.plans[0].stats
+    assert stats.grasps_tried == 1 and stats.first_grasp is before.plans[0].grasp
+    assert 0.0 < stats.first_grasp_time < 0.05 < stats.work_time
+    assert after.plans[0].cost == before.plans[0].cost
+    assert np.array_equal(after.plans[0].grasp.points, before.plans[0].grasp.points)
+    t_before, t_after = (next(t for t, e in r.events if e == "grasped") for r in runs)
+    # Within a control period (5 ms) and a step, as each wait rounds to them.
+    assert t_before - t_after == pytest.approx(stats.work_time - stats.first_grasp_time, abs=6e-3)
+    # The charged planning time is the plan's, whether the fingers wait or move meanwhile.
+    assert after.planning_time == pytest.approx(before.planning_time, abs=1e-9)
+    # Grasped, the cube is held where it lay in both.
+    for r in runs:
+        assert np.linalg.norm(r.final_pose.position - state.object_pose.position) < 2e-3
+
+
+def test_a_timed_approach_does_not_swing_out_into_the_wall():
+    """Cuboid level 1 #13 lies radially at 15 cm from the centre; one contact is on its outer end. One timed
+    spline through the approach's via points swings that finger out to the wall (its tip came to rest on the
+    wall's top, 55 mm from its contact, and the cuboid was lifted by the other finger alone). Timed leg by
+    leg, every active tip reaches its contact."""
+    from rrc_opt.evaluation.problems import episode_problem
+
+    state, goal = episode_problem("cuboid", 1, 13)
+    scene = build_scene("cuboid")
+    res = plan_and_execute(state, goal, options=EpisodeOptions(duration=3.0, stop_at="grasped", timed_moves=True),
+                           platform=scene)
+    plan = res.plans[-1]
+    g, pose = plan.grasp, plan.poses[0]
+    contacts = (g.points - g.normals * g.tip_radius) @ pose.rotation.T + pose.position
+    gaps = np.linalg.norm(scene.fingertip_positions() - contacts, axis=1)[g.active]
+    assert len(gaps) >= 2 and np.all(gaps < 3e-3), gaps

@@ -143,7 +143,7 @@ OBJECT_SWITCH = Arg(values([True, False, np.True_, (), ("cube",), ("cube", "cubo
 @given(args=calls({}, {
     **{name: positive(10.0) for name in ("duration", "approach_time", "grasp_ramp", "drop_distance",
                                          "settle_time")},
-    "tip_max_shift": fz.optional(positive(1.0)),
+    "tip_max_shift": fz.optional(positive(1.0)), "tip_max_lead": fz.optional(positive(1.0)),
     **{name: fz.number(0.0, 1.0) for name in ("approach_clearance", "approach_lift", "tip_period", "carry_height",
                                            "tip_max_rotation", "contact_settle", "direct_tolerance",
                                            "place_adjust_time", "place_tolerance")},
@@ -156,7 +156,8 @@ OBJECT_SWITCH = Arg(values([True, False, np.True_, (), ("cube",), ("cube", "cubo
     "direct_budget": fz.optional(positive(2.0)), "align_tolerance": fz.optional(fz.number(0.0, 1.0)),
     "tip_gain": fraction(), "tip_rotation_gain": fraction(), "max_plans": fz.integer(1, 20),
     "max_preliminary": fz.integer(0, 10), "count_planning_time": fz.flag(),
-    "home_between_steps": fz.flag(), "plan_during_release": fz.flag(), "platform": fz.choice(PLATFORMS),
+    "home_between_steps": fz.flag(), "plan_during_release": fz.flag(), "approach_while_planning": fz.flag(),
+    "platform": fz.choice(PLATFORMS),
     "observation": Arg(either(values(["exact", "cube", "cuboid", "tracker"]), values([ObservationModel()])),
                        values(["camera", "Cube", None, 1, True, ObservationModel, FilterOptions()])),
     "noise_seed": fz.optional(fz.integer(0, 2**31)), "min_pose_confidence": fraction(),

@@ -110,8 +110,9 @@ class EpisodeResult:
         drops: how many times the object was dropped.
         events: ``(simulated time [s], what happened)`` in order.
         wall_time: wall time [s] per part: ``planning``, ``simulation`` (control and physics), ``total``.
-        planning_time: simulated time [s] the robot stood still for planning (the plans' time on their
-            planning clock, :attr:`~rrc_opt.planning.PlanStats.work_time`).
+        planning_time: simulated time [s] charged for planning (the plans' time on their planning clock,
+            :attr:`~rrc_opt.planning.PlanStats.work_time`, less what ran during a release): the robot stood
+            still for it, or (``approach_while_planning``) moved towards the first grasp tried for part of it.
         cost_trace: (m, 2) simulated time [s] and per-step cost, every 10 ms.
         reach_time: simulated time [s] of the first step whose cost is at most
             :data:`~rrc_opt.control.runner.REACH_COST` (0.02); None when no step was.

@@ -72,6 +72,10 @@ class EpisodeOptions:
             enough for the joints to follow; without, such a step is refused (more than 0.2 rad at a joint)
             and the object stays where the plan left it. Off by default: 1 cm cost the cube -0.2k +- 0.2k
             (level 3) and -0.3k +- 0.2k (level 4) over 20 seeds and changed nothing else (see README).
+        tip_max_lead: farthest [m] the pose the tips' reference holds the object at may lead the object's
+            observed position (None: no limit). An adjustment that would take it farther is not made (its turn
+            still is): where the object does not follow the tips (they slide over its faces), their reference
+            stops there instead of running on and counting a drop.
         count_planning_time: hold the robot still for as long as each plan took on its planning clock (the
             plan options' ``clock``: by default the modelled time of its work, so that episodes are
             deterministic; ``PlanOptions(clock="wall")`` for the measured wall time).
@@ -141,6 +145,10 @@ class EpisodeOptions:
         plan_during_release: after a move-to-centre, align or set-down step, the next plan is made while the
             fingers let go and go home, from the state as they let go (see
             :meth:`~.runner.EpisodeRunner.release_for_next`); False: after the release, from the state then.
+        approach_while_planning: the fingers start towards the pre-grasp points of the first grasp a plan
+            tries when the planner picks it (``PlanStats.first_grasp_time``), while the rest of the plan is
+            made; the approach then goes in from there (or, for another grasp, from there to that one's). False:
+            they wait where they are for the whole plan.
         home_between_steps: after a move-to-centre, align or set-down step the fingers go home before the
             next approach (False: they stay where they backed off to, above the object, and the next approach
             starts from there).
@@ -166,6 +174,7 @@ class EpisodeOptions:
     tip_rotation_gain: float = 0.5
     tip_max_rotation: float = 0.1
     tip_max_shift: float | None = None
+    tip_max_lead: float | None = None
     count_planning_time: bool = True
     centre_radius: float | None = 0.06
     align_tolerance: float | None = 0.05
@@ -191,6 +200,7 @@ class EpisodeOptions:
     firmer_levels: tuple[int, ...] = (1, 2, 3)
     home_between_steps: bool = True
     plan_during_release: bool = True
+    approach_while_planning: bool = False
     stop_at: str | None = None
 
     def goes_direct(self, obj: str) -> bool:
@@ -210,7 +220,7 @@ class EpisodeOptions:
             motion_timing=partial(instance, cls=TimingOptions, allow_none=True),
             control_period=partial(number, strict=True, high=MAX_CONTROL_PERIOD),
             **dict.fromkeys(("duration", "approach_time", "grasp_ramp", "drop_distance", "settle_time"), positive),
-            tip_max_shift=partial(optional_number, strict=True),
+            tip_max_shift=partial(optional_number, strict=True), tip_max_lead=partial(optional_number, strict=True),
             **dict.fromkeys(("approach_clearance", "approach_lift", "tip_period", "carry_height", "tip_max_rotation",
                              "contact_settle", "direct_tolerance", "place_adjust_time",
                              "place_tolerance"), number),
@@ -221,6 +231,7 @@ class EpisodeOptions:
             firmer_levels=_levels,
             tip_rotation_gain=fraction, max_plans=partial(integer, low=1), max_preliminary=integer,
             count_planning_time=flag, home_between_steps=flag, plan_during_release=flag,
+            approach_while_planning=flag,
             direct_first=_object_switch, timed_moves=_object_switch,
             platform=partial(choice, choices=PLATFORMS), observation=_observation,
             noise_seed=_optional_integer, randomise=_randomisation, faults=_faults, min_pose_confidence=fraction,

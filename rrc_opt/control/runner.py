@@ -28,7 +28,7 @@ from ..planning import Plan, Planner
 from ..planning.alignment import alignment_steps
 from ..planning.push import Push, back_off, plan_push
 from ..task import Goal, State, goal_cost, goal_costs
-from ..traj.timing import DUPLICATE_TOLERANCE, time_parametrize
+from ..traj.timing import DUPLICATE_TOLERANCE, TimingOptions, time_parametrize
 from ..traj.trajectory import Trajectory
 from .controller import GraspController, ObjectReference
 from .options import EpisodeOptions
@@ -55,6 +55,11 @@ _OVER_CLEARANCE = 0.02
 """Height [m] of the fingertip spheres above the object's top on an approach over it."""
 _ROUTE_CHECK = 0.005
 """Period [s] at which an approach is checked for collisions."""
+_SWING = 0.02
+"""A timed free move whose joints pass farther [rad] than this beyond the range of its via points is timed leg by
+leg instead."""
+_AT_PRE_GRASP = 0.002
+"""Fingertips this close [m] to their pre-grasp points are there already: an approach goes in from them."""
 _AHEAD_DISTANCE = 0.002
 """Largest move [m] of a released object, from the forces going off to the next plan, for which that plan may
 be the one made from where it lay then (``EpisodeOptions.plan_during_release``)."""
@@ -288,14 +293,33 @@ class EpisodeRunner:
             Q = np.stack(qs)
             if float(np.max(np.abs(Q - Q[0]))) <= DUPLICATE_TOLERANCE:
                 return _FreePath(qs[:1], duration, (Q[:0], Q[:0], Q[:0]), self.dt)
-            pose = self.pose
-            res = time_parametrize(Q, np.tile(pose.position, (len(Q), 1)), np.tile(pose.orientation, (len(Q), 1)),
-                                   self.robot, timing)
-            if res.found and res.trajectory is not None:
-                S = res.trajectory.sample(1.0 / self.dt)
-                return _FreePath(qs, duration, (S["q"], S["dq"], S["ddq"]), self.dt)
-            logger.debug("free move: timing failed (%s); fixed %.2f s moves", res.status, duration)
+            samples = self.timed(Q, timing)
+            if samples is not None and len(Q) > 2 and np.any(
+                    (samples[0] < Q.min(axis=0) - _SWING) | (samples[0] > Q.max(axis=0) + _SWING)):
+                # The spline through the via points swings out beyond them (into the wall, say): each leg
+                # alone, from rest to rest, as the fixed moves go.
+                legs = [leg for i in range(len(Q) - 1) if (leg := self.timed(Q[i : i + 2], timing)) is not None]
+                samples = None
+                if len(legs) == len(Q) - 1:  # each leg's first sample is the one before's last
+                    q, dq, ddq = (np.concatenate([leg[j][1 if i else 0 :] for i, leg in enumerate(legs)])
+                                  for j in range(3))
+                    samples = (q, dq, ddq)
+            if samples is not None:
+                return _FreePath(qs, duration, samples, self.dt)
+            logger.debug("free move: timing failed; fixed %.2f s moves", duration)
         return _FreePath(qs, duration, None, self.dt)
+
+    def timed(self, Q: Array, timing: TimingOptions) -> tuple[Array, Array, Array] | None:
+        """The joint path through ``Q`` (n, 9) [rad] timed by ``timing`` and sampled at each simulation step (q,
+        dq, ddq), or None where the timing fails."""
+        pose = self.pose
+        res = time_parametrize(Q, np.tile(pose.position, (len(Q), 1)), np.tile(pose.orientation, (len(Q), 1)),
+                               self.robot, timing)
+        if not res.found or res.trajectory is None:
+            logger.debug("free move: timing failed (%s)", res.status)
+            return None
+        S = res.trajectory.sample(1.0 / self.dt)
+        return S["q"], S["dq"], S["ddq"]
 
     def run_free(self, path: _FreePath) -> None:
         """Run a move of :meth:`free_path`."""
@@ -351,7 +375,17 @@ class EpisodeRunner:
                                                           if overlap > 0.0 else ""))
         if self.o.count_planning_time and wait > 0.0:
             self.planning_time += wait
-            self.hold(self.sim.joint_positions().copy(), wait)
+            q = self.sim.joint_positions().copy()
+            first, lead = plan.stats.first_grasp, plan.stats.first_grasp_time
+            if self.o.approach_while_planning and overlap == 0.0 and first is not None and lead < wait:
+                # Towards the first grasp tried as soon as it was chosen, while the rest of the plan was made.
+                if lead > 0.0:
+                    self.hold(q, lead)
+                t = self.steps
+                q = self.to_pre_grasp(first, state.object_pose)[2]
+                wait -= lead + (self.steps - t) * self.dt
+            if wait > 0.0:
+                self.hold(q, wait)
         return plan
 
     def approach(self, ex: _Executable) -> None:
@@ -361,11 +395,7 @@ class EpisodeRunner:
         grasp, pose = ex.grasp, ex.plan.poses[0]
         q = self.sim.joint_positions().copy()
         act = grasp.active
-        tips, pre, above = self.pre_grasp(grasp, pose, q)
-        path = self.free_path(self.via(q, (above, pre), act), self.o.approach_time)
-        if self.touches(path, pose):
-            path = self.over(q, pose, above, pre, act, grasp.tip_radius) or path
-        self.run_free(path)
+        tips, pre, at_pre = self.to_pre_grasp(grasp, pose)
         q1 = np.where(np.repeat(act, 3), ex.grasp_q, q)
         # In to the contacts; to those lower than the pre-grasp points (where the tips may touch the floor, the
         # grasp sampler's floor_tolerance) at the pre-grasp points' height, and down while they settle.
@@ -373,16 +403,32 @@ class EpisodeRunner:
         tips[low, 2] = pre[low, 2]
         end = q1
         if low.any():
-            inside = self.via(path.qs[-1], (tips,), act)
+            inside = self.via(at_pre, (tips,), act)
             if len(inside) > 1:
                 end = inside[-1]
-        self.free_move([path.qs[-1], end], self.o.approach_time)
+        self.free_move([at_pre, end], self.o.approach_time)
         q = q1
         self.hold(q, self.o.contact_settle)  # let the tips settle on the contacts
         n = max(1, int(round(self.o.grasp_ramp / self.dt)))
         for i, k in self.periods(n):  # each period at the scale of its end
             self.step(q, grasp=grasp, force_scale=(i + k) / n, n=k)
         self.sim.grasped(grasp.active)
+
+    def to_pre_grasp(self, grasp: Grasp, pose: Pose) -> tuple[Array, Array, Array]:
+        """Move the active fingertips above their pre-grasp points for ``grasp`` of the object at ``pose`` and
+        down to them (over the object where the way there would hit it); none of that where they are within
+        :data:`_AT_PRE_GRASP` of those points already. Returns the tip centres at the contacts and the
+        pre-grasp points (each (3, 3) [m]) and the joints (9,) [rad] the move ended at."""
+        q = self.sim.joint_positions().copy()
+        act = grasp.active
+        tips, pre, above = self.pre_grasp(grasp, pose, q)
+        if np.max(np.linalg.norm(self.robot.fingertip_positions(q)[act] - pre[act], axis=1)) <= _AT_PRE_GRASP:
+            return tips, pre, q
+        path = self.free_path(self.via(q, (above, pre), act), self.o.approach_time)
+        if self.touches(path, pose):
+            path = self.over(q, pose, above, pre, act, grasp.tip_radius) or path
+        self.run_free(path)
+        return tips, pre, path.qs[-1]
 
     def over(self, q: Array, pose: Pose, above: Array, pre: Array, active: NDArray[np.bool_],
              tip_radius: float) -> _FreePath | None:
@@ -524,6 +570,11 @@ class EpisodeRunner:
                 size = math.sqrt(shift @ shift)
                 if cap is not None and size > cap:  # far from the target (a plan that ended short): in steps
                     shift *= cap / size
+                lead = self.o.tip_max_lead
+                if lead is not None:  # no further ahead of the object than that (the object does not follow)
+                    ahead = held.position + shift - pose.position
+                    if ahead @ ahead > lead * lead and ahead @ ahead > d @ d:
+                        shift = np.zeros(3)
                 tips = self.robot.fingertip_positions(q_ref)
                 quat = held.orientation
                 if turn > 0:  # turn the tips about the object's centre

@@ -232,6 +232,8 @@ class _Run:
             if best is not None and best.result.cost <= tol:
                 stopped_early, tol_next = True, tol  # the nearest path so far ends inside this goal region
                 break
+            if stats.first_grasp is None and item.grasp.q is not None:
+                stats.first_grasp, stats.first_grasp_time = item.grasp, self.clock.now() - self.t0
             stats.grasps_tried += 1
             plan, search = self.try_grasp(item.grasp, targets[item.target], tol)
             if plan is not None:

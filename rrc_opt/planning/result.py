@@ -60,6 +60,9 @@ class PlanStats:
             status of timing the raw path (``time_raw``).
         start_violation: for ``start_infeasible``, the workspace bounds the start violates, with its values.
         regrasp_tries: set-down poses tried for a regrasp; regrasp: the regrasp that was planned, if any.
+        first_grasp: the first grasp a path was searched for (None when none was); first_grasp_time: when
+            that search began [s], on the planning clock from the run's start (nan when none did). A robot
+            may start towards that grasp then, while the rest of the plan is made.
     """
 
     planner: str = ""
@@ -89,6 +92,8 @@ class PlanStats:
     start_violation: str = ""
     regrasp_tries: int = 0
     regrasp: RegraspStats | None = None
+    first_grasp: Grasp | None = None
+    first_grasp_time: float = math.nan
 
 
 @dataclass(frozen=True)
