@@ -143,7 +143,7 @@ OBJECT_SWITCH = Arg(values([True, False, np.True_, (), ("cube",), ("cube", "cubo
 @given(args=calls({}, {
     **{name: positive(10.0) for name in ("duration", "approach_time", "grasp_ramp", "drop_distance",
                                          "settle_time")},
-    "tip_max_shift": fz.optional(positive(1.0)), "tip_max_lead": fz.optional(positive(1.0)),
+    "tip_max_shift": fz.optional(positive(1.0)),
     **{name: fz.number(0.0, 1.0) for name in ("approach_clearance", "approach_lift", "tip_period", "carry_height",
                                            "tip_max_rotation", "contact_settle", "direct_tolerance",
                                            "place_adjust_time", "place_tolerance")},

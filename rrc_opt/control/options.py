@@ -72,10 +72,6 @@ class EpisodeOptions:
             enough for the joints to follow; without, such a step is refused (more than 0.2 rad at a joint)
             and the object stays where the plan left it. Off by default: 1 cm cost the cube -0.2k +- 0.2k
             (level 3) and -0.3k +- 0.2k (level 4) over 20 seeds and changed nothing else (see README).
-        tip_max_lead: farthest [m] the pose the tips' reference holds the object at may lead the object's
-            observed position (None: no limit). An adjustment that would take it farther is not made (its turn
-            still is): where the object does not follow the tips (they slide over its faces), their reference
-            stops there instead of running on and counting a drop.
         count_planning_time: hold the robot still for as long as each plan took on its planning clock (the
             plan options' ``clock``: by default the modelled time of its work, so that episodes are
             deterministic; ``PlanOptions(clock="wall")`` for the measured wall time).
@@ -174,7 +170,6 @@ class EpisodeOptions:
     tip_rotation_gain: float = 0.5
     tip_max_rotation: float = 0.1
     tip_max_shift: float | None = None
-    tip_max_lead: float | None = None
     count_planning_time: bool = True
     centre_radius: float | None = 0.06
     align_tolerance: float | None = 0.05
@@ -220,7 +215,7 @@ class EpisodeOptions:
             motion_timing=partial(instance, cls=TimingOptions, allow_none=True),
             control_period=partial(number, strict=True, high=MAX_CONTROL_PERIOD),
             **dict.fromkeys(("duration", "approach_time", "grasp_ramp", "drop_distance", "settle_time"), positive),
-            tip_max_shift=partial(optional_number, strict=True), tip_max_lead=partial(optional_number, strict=True),
+            tip_max_shift=partial(optional_number, strict=True),
             **dict.fromkeys(("approach_clearance", "approach_lift", "tip_period", "carry_height", "tip_max_rotation",
                              "contact_settle", "direct_tolerance", "place_adjust_time",
                              "place_tolerance"), number),

@@ -570,11 +570,6 @@ class EpisodeRunner:
                 size = math.sqrt(shift @ shift)
                 if cap is not None and size > cap:  # far from the target (a plan that ended short): in steps
                     shift *= cap / size
-                lead = self.o.tip_max_lead
-                if lead is not None:  # no further ahead of the object than that (the object does not follow)
-                    ahead = held.position + shift - pose.position
-                    if ahead @ ahead > lead * lead and ahead @ ahead > d @ d:
-                        shift = np.zeros(3)
                 tips = self.robot.fingertip_positions(q_ref)
                 quat = held.orientation
                 if turn > 0:  # turn the tips about the object's centre
