@@ -12,7 +12,7 @@ import itertools
 import logging
 import math
 import time
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,6 +30,7 @@ from ..planning.push import Push, back_off, plan_push
 from ..task import Goal, State, goal_cost, goal_costs
 from ..traj.timing import DUPLICATE_TOLERANCE, TimingOptions, time_parametrize
 from ..traj.trajectory import Trajectory
+from ..workspace import ARENA_RADIUS
 from .controller import GraspController, ObjectReference
 from .options import EpisodeOptions
 
@@ -55,9 +56,6 @@ _OVER_CLEARANCE = 0.02
 """Height [m] of the fingertip spheres above the object's top on an approach over it."""
 _ROUTE_CHECK = 0.005
 """Period [s] at which an approach is checked for collisions."""
-_SWING = 0.02
-"""A timed free move whose joints pass farther [rad] than this beyond the range of its via points is timed leg by
-leg instead."""
 _AT_PRE_GRASP = 0.002
 """Fingertips this close [m] to their pre-grasp points are there already: an approach goes in from them."""
 _AHEAD_DISTANCE = 0.002
@@ -294,10 +292,8 @@ class EpisodeRunner:
             if float(np.max(np.abs(Q - Q[0]))) <= DUPLICATE_TOLERANCE:
                 return _FreePath(qs[:1], duration, (Q[:0], Q[:0], Q[:0]), self.dt)
             samples = self.timed(Q, timing)
-            if samples is not None and len(Q) > 2 and np.any(
-                    (samples[0] < Q.min(axis=0) - _SWING) | (samples[0] > Q.max(axis=0) + _SWING)):
-                # The spline through the via points swings out beyond them (into the wall, say): each leg
-                # alone, from rest to rest, as the fixed moves go.
+            if samples is not None and len(Q) > 2 and self.swings_out(Q, samples[0]):
+                # Each leg alone, from rest to rest, as the fixed moves go.
                 legs = [leg for i in range(len(Q) - 1) if (leg := self.timed(Q[i : i + 2], timing)) is not None]
                 samples = None
                 if len(legs) == len(Q) - 1:  # each leg's first sample is the one before's last
@@ -308,6 +304,20 @@ class EpisodeRunner:
                 return _FreePath(qs, duration, samples, self.dt)
             logger.debug("free move: timing failed; fixed %.2f s moves", duration)
         return _FreePath(qs, duration, None, self.dt)
+
+    def swings_out(self, Q: Array, Sq: Array) -> bool:
+        """Whether the joint spline ``Sq`` (m, 9) [rad] through the via points ``Q`` (n, 9) takes a fingertip into
+        the wall: farther from the arena's centre than its via points and than the arena's radius less the tip's.
+        (A spline through three points or more swings out a little beyond them.)"""
+        reach = ARENA_RADIUS - self.planner.collision.tip_radius
+
+        def radii(qs: Iterable[Array]) -> Array:
+            tips = np.stack([self.robot.fingertip_positions(q) for q in qs])
+            out: Array = np.max(np.hypot(tips[..., 0], tips[..., 1]), axis=0)  # per finger
+            return out
+
+        every = max(1, int(round(_ROUTE_CHECK / self.dt)))
+        return bool(np.any(radii(itertools.chain(Sq[::every], Sq[-1:])) > np.maximum(radii(Q), reach)))
 
     def timed(self, Q: Array, timing: TimingOptions) -> tuple[Array, Array, Array] | None:
         """The joint path through ``Q`` (n, 9) [rad] timed by ``timing`` and sampled at each simulation step (q,
@@ -629,16 +639,9 @@ class EpisodeRunner:
         self.sim.grasped(None)
         if grasp is not None:
             n = max(1, int(round(self.o.grasp_ramp / self.dt)))
-            pose = self.sim.object_pose()
+            legs = self.back_off_legs(grasp, q)
             for i, k in self.periods(n):  # each period at the scale of its end
                 self.step(q, grasp=grasp, force_scale=1.0 - (i + k) / n, n=k)
-            out = (grasp.normals @ pose.rotation.T) * self.o.approach_clearance  # inward normals: step back
-            tips = self.robot.fingertip_positions(q)
-            legs: list[Array] = []  # back off along the normals, then up
-            for targets in (tips - out, tips - out + [0.0, 0.0, self.o.approach_lift]):
-                r = self.robot.ik(targets, seed=legs[-1] if legs else q, active=grasp.active)
-                if r.found:
-                    legs.append(np.where(np.repeat(grasp.active, 3), r.q, q))
             if legs:
                 self.free_move([q, legs[0]], self.o.approach_time)
                 q = legs[0]
@@ -658,16 +661,35 @@ class EpisodeRunner:
             if math.sqrt(v @ v) < 0.01:  # np.linalg.norm's numbers
                 break
 
+    def back_off_legs(self, grasp: Grasp, q: Array) -> list[Array]:
+        """The joints (each (9,) [rad]) a release from the tips' reference ``q`` backs off to: the active tips out
+        along their contact normals by ``approach_clearance``, then up by ``approach_lift``; a leg out of reach is
+        left out."""
+        out = (grasp.normals @ self.sim.object_pose().rotation.T) * self.o.approach_clearance  # inward normals
+        tips = self.robot.fingertip_positions(q)
+        legs: list[Array] = []
+        for targets in (tips - out, tips - out + [0.0, 0.0, self.o.approach_lift]):
+            r = self.robot.ik(targets, seed=legs[-1] if legs else q, active=grasp.active)
+            if r.found:
+                legs.append(np.where(np.repeat(grasp.active, 3), r.q, q))
+        return legs
+
     def release_for_next(self, grasp: Grasp, q_back: Array | None) -> None:
-        """:meth:`release` before the next plan. With ``plan_during_release`` and ``q_back`` given, that plan
-        is made from the state as the forces go off (the object where it lies then, the fingers at rest at
-        ``q_back``) and runs while the fingers move away: the robot waits only for what of its planning time
-        is left after the release. It is used only where the object has moved no more than
-        :data:`_AHEAD_DISTANCE` and :data:`_AHEAD_ANGLE` since (otherwise the plan starts afresh)."""
-        if not self.o.plan_during_release or q_back is None:
+        """:meth:`release` before the next plan. With ``plan_during_release``, that plan is made from the state
+        as the forces go off (the object where it lies then, the fingers at rest where the release takes them:
+        ``q_back``, or where it backs them off to when that is None) and runs while the fingers move away: the
+        robot waits only for what of its planning time is left after the release. It is used only where the
+        object has moved no more than :data:`_AHEAD_DISTANCE` and :data:`_AHEAD_ANGLE` since (otherwise the
+        plan starts afresh)."""
+        if not self.o.plan_during_release:
             self.release(grasp, q_back)
             return
-        state = State(q_back.copy(), np.zeros(9), self.sim.object_pose(), self.sim.obj)
+        q_end = q_back
+        if q_end is None:
+            q = self.sim.joint_positions().copy()
+            legs = self.back_off_legs(grasp, q)
+            q_end = legs[-1] if legs else q
+        state = State(q_end.copy(), np.zeros(9), self.sim.object_pose(), self.sim.obj)
         start = self.steps
         self.release(grasp, q_back)
         self.ahead = (state, (self.steps - start) * self.dt)
