@@ -130,7 +130,8 @@ def test_scene_pd_gains(args, scene):
 @given(args=calls({}, {"friction": fz.optional(fz.number(0.0, 2.0, low_open=True)),
                        "mass": fz.optional(fz.number(0.0, 1.0, low_open=True)),
                        "tip_condim": Arg(values([3, 4, 6]), values([0, 5, 3.0, True, "4", None])),
-                       "tip_torsional_friction": fz.number(0.0, 0.01), "tip_rolling_friction": fz.number(0.0, 0.001)}))
+                       "tip_torsional_friction": fz.number(0.0, 0.01), "tip_rolling_friction": fz.number(0.0, 0.001),
+                       "impratio": fz.number(0.0, 1000.0, low_open=True)}))
 def test_scene_options(args):
     failed, opts = check_call(SceneOptions, args)
     assert failed or isinstance(opts, SceneOptions)

@@ -146,6 +146,7 @@ class SceneOptions:
             floor and the wall use the object's friction and these values.
         tip_torsional_friction: [m], see :data:`TIP_TORSIONAL_FRICTION` (condim 4 and 6).
         tip_rolling_friction: [m], see :data:`TIP_ROLLING_FRICTION` (condim 6).
+        impratio: MuJoCo's ratio of frictional to normal constraint impedance (> 0; see :data:`IMPRATIO`).
     """
 
     friction: float | None = None
@@ -153,16 +154,19 @@ class SceneOptions:
     tip_condim: int = 3
     tip_torsional_friction: float = TIP_TORSIONAL_FRICTION
     tip_rolling_friction: float = TIP_ROLLING_FRICTION
+    impratio: float = IMPRATIO
 
     def __post_init__(self) -> None:
         positive = partial(optional_number, strict=True)
         check_fields(self, "SceneOptions", friction=positive, mass=positive, tip_condim=_tip_condim,
-                     tip_torsional_friction=number, tip_rolling_friction=number)
+                     tip_torsional_friction=number, tip_rolling_friction=number,
+                     impratio=partial(number, strict=True))
 
     def build(self, obj: ObjectSpec | str) -> MujocoScene:
         """:func:`build_scene` of ``obj`` with these options."""
         return build_scene(obj, friction=self.friction, mass=self.mass, tip_condim=self.tip_condim,
-                           tip_friction=(self.tip_torsional_friction, self.tip_rolling_friction))
+                           tip_friction=(self.tip_torsional_friction, self.tip_rolling_friction),
+                           impratio=self.impratio)
 
 
 def _tip_condim(value: object, name: str) -> int:
@@ -195,6 +199,7 @@ def build_scene(
     mass: float | None = None,
     tip_condim: int = 3,
     tip_friction: tuple[float, float] = (TIP_TORSIONAL_FRICTION, TIP_ROLLING_FRICTION),
+    impratio: float = IMPRATIO,
 ) -> MujocoScene:
     """Build the MuJoCo scene (robot from the URDF, object, floor, wall).
 
@@ -207,6 +212,7 @@ def build_scene(
         mass: the object's mass [kg], its inertia scaled with it (default: ``obj.mass``).
         tip_condim, tip_friction: the fingertip contacts' dimension (3, 4 or 6) and their torsional and
             rolling friction [m] (see :class:`SceneOptions`).
+        impratio: MuJoCo's ratio of frictional to normal constraint impedance (> 0; see :data:`IMPRATIO`).
 
     Returns:
         a :class:`MujocoScene`, reset to the default joint configuration with
@@ -219,6 +225,7 @@ def build_scene(
     scale = 1.0 if mass is None else positive(mass, "mass [kg]") / spec_obj.mass
     tip_condim = _tip_condim(tip_condim, "tip_condim")
     tip = as_array(tip_friction, (2,), "tip_friction")
+    impratio = positive(impratio, "impratio")
     if np.any(tip < 0.0):
         raise InvalidInputError(f"tip_friction (torsional, rolling) must be >= 0 [m], got {tip.tolist()}")
 
@@ -238,7 +245,7 @@ def build_scene(
     # Grasping: elliptic friction cones with impratio 10 hold a pinched object without the slow creep of
     # MuJoCo's default soft pyramidal cones (impratio 1), under which a 3-finger grasp sagged by centimetres.
     spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
-    spec.option.impratio = IMPRATIO
+    spec.option.impratio = impratio
 
     for name in JOINT_NAMES:
         joint = spec.joint(name)
