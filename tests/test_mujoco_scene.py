@@ -359,3 +359,30 @@ def test_scene_options():
                 dict(tip_torsional_friction=float("nan"))):
         with pytest.raises(InvalidInputError):
             SceneOptions(**bad)
+
+
+def _slide_on_tilted_floor(impratio: float, degrees: float) -> float:
+    """How far [m] the cuboid, resting on the floor with gravity tilted by ``degrees`` (below its friction
+    angle of 26.6 degrees), slides along the tilt in 3 s."""
+    scene = build_scene("cuboid", impratio=impratio)
+    scene.reset(np.tile([0.0, 0.9, -1.7], 3), object_pose=Pose([0.0, 0.0, 0.01]))
+    tilt = np.radians(degrees)
+    scene.model.opt.gravity[:] = [9.81 * np.sin(tilt), 0.0, -9.81 * np.cos(tilt)]
+    scene.set_torques(scene.gravity_torques())
+    scene.step(200)
+    x0 = scene.object_pose().position[0]
+    scene.step(3000)
+    return float(scene.object_pose().position[0] - x0)
+
+
+def test_a_resting_object_below_its_friction_limit_creeps_less_with_a_larger_impratio():
+    """MuJoCo's soft friction lets an object loaded below its friction limit slide, at a speed about
+    proportional to the load over ``impratio``: the friction of a real contact holds it still. At 15 degrees
+    (the tangential load 54 % of the limit) the cuboid slides 0.2 mm in 3 s with impratio 10, a tenth of that
+    with 100; held in a grasp for a minute, such creep amounts to millimetres."""
+    slides = {imp: _slide_on_tilted_floor(imp, 15.0) for imp in (10.0, 100.0)}
+    assert 0.0 < slides[100.0] < 0.03e-3 < 0.1e-3 < slides[10.0]
+    assert slides[10.0] / slides[100.0] == pytest.approx(10.0, rel=0.3)
+    assert abs(_slide_on_tilted_floor(100.0, 5.0)) < 0.5 * slides[100.0]  # about proportional to the load
+    with pytest.raises(InvalidInputError, match="impratio"):
+        build_scene("cube", impratio=0.0)
