@@ -145,6 +145,11 @@ class EpisodeOptions:
             tries when the planner picks it (``PlanStats.first_grasp_time``), while the rest of the plan is
             made; the approach then goes in from there (or, for another grasp, from there to that one's). False:
             they wait where they are for the whole plan.
+        retry_cost: an object held at the end of its plan away from the goal (RRC cost above 0.02) that has
+            come no nearer it (by 0.005) for ``stall_time`` is let go and planned for again, where its cost
+            times the episode's remaining time exceeds this [cost s] (the cost of trying again: about the
+            cost an episode integrates until it first reaches its goal); None: held to the end.
+        stall_time: see ``retry_cost`` [s].
         home_between_steps: after a move-to-centre, align or set-down step the fingers go home before the
             next approach (False: they stay where they backed off to, above the object, and the next approach
             starts from there).
@@ -196,6 +201,8 @@ class EpisodeOptions:
     home_between_steps: bool = True
     plan_during_release: bool = True
     approach_while_planning: bool = False
+    retry_cost: float | None = None
+    stall_time: float = 3.0
     stop_at: str | None = None
 
     def goes_direct(self, obj: str) -> bool:
@@ -226,7 +233,8 @@ class EpisodeOptions:
             firmer_levels=_levels,
             tip_rotation_gain=fraction, max_plans=partial(integer, low=1), max_preliminary=integer,
             count_planning_time=flag, home_between_steps=flag, plan_during_release=flag,
-            approach_while_planning=flag,
+            approach_while_planning=flag, retry_cost=partial(optional_number, strict=True),
+            stall_time=positive,
             direct_first=_object_switch, timed_moves=_object_switch,
             platform=partial(choice, choices=PLATFORMS), observation=_observation,
             noise_seed=_optional_integer, randomise=_randomisation, faults=_faults, min_pose_confidence=fraction,

@@ -56,6 +56,8 @@ _OVER_CLEARANCE = 0.02
 """Height [m] of the fingertip spheres above the object's top on an approach over it."""
 _ROUTE_CHECK = 0.005
 """Period [s] at which an approach is checked for collisions."""
+_PROGRESS = 0.005
+"""A fall of the RRC cost by this much counts as coming nearer the goal (``EpisodeOptions.retry_cost``)."""
 _AT_PRE_GRASP = 0.002
 """Fingertips this close [m] to their pre-grasp points are there already: an approach goes in from them."""
 _AHEAD_DISTANCE = 0.002
@@ -174,6 +176,7 @@ class EpisodeRunner:
         self.preliminary = 0  # move-to-centre and align plans made
         self.direct_failed = False  # a plan straight to the goal failed from where the object lies now
         self.direct_dropped = False  # a plan straight to the goal was carried out and dropped the object
+        self.stalled = False  # the last hold at the goal was given up: held away from it, no nearer for a while
         self.set_down = False  # the object was set down for a regrasp (and not dropped since)
         self.t_plan = 0.0  # planning wall time [s]
         self.planning_time = 0.0  # simulated time [s] charged for planning
@@ -558,11 +561,21 @@ class EpisodeRunner:
         end = None if max_time is None else self.steps + int(round(max_time / self.dt))
         i, adjust_at = 0, period
         sim, adjusted = self.sim, self.steps  # the step of the last change of the held pose
+        retry = self.o.retry_cost if at_goal else None
+        best, best_at = math.inf, self.steps  # the lowest cost seen (by _PROGRESS) while holding, and when
         while end is None or self.steps < end:
             pose = self.step(q_ref, grasp=g, reference=ObjectReference(held) if self.feedback else None)
             i += self.k
             if round(sim.observed_at / self.dt) <= adjusted:  # a pose taken before that (a camera's is late)
                 continue
+            if retry is not None:
+                c = self.cost(pose.position, pose.orientation)
+                if c < best - _PROGRESS:
+                    best, best_at = c, self.steps
+                elif (c > REACH_COST and (self.steps - best_at) * self.dt >= self.o.stall_time
+                      and c * (self.o.duration - self.steps * self.dt) > retry):
+                    self.stalled = True
+                    return False, q_ref, held
             d = pose.position - held.position
             if math.sqrt(d @ d) > drop and not (  # np.linalg.norm's numbers
                     at_goal and self.cost(pose.position, pose.orientation) <= REACH_COST):
@@ -878,12 +891,17 @@ class EpisodeRunner:
                     self.log("trajectory done; holding")
                     if self.hold_at_goal(ex):
                         return
+            self.set_down = False
+            self.direct_failed = False  # from where the object falls, a plan straight to the goal may work
+            if self.stalled:
+                self.stalled = False
+                self.log("held away from the goal and no nearer to it; letting go to try again")
+                self.release(ex.grasp, q_home)
+                continue
             self.drops += 1
             self.firmer_grip()
-            self.set_down = False
             if direct:  # no more shortcuts: move-to-centre and align from now on
                 self.direct_dropped = True
-            self.direct_failed = False  # from where the object falls, a plan straight to the goal may work
             self.log("object dropped; releasing")
             self.release(ex.grasp, q_home)
         self.log(f"{self.o.max_plans} plans used; holding still")
