@@ -367,3 +367,31 @@ def test_a_timed_approach_does_not_swing_out_into_the_wall():
     contacts = (g.points - g.normals * g.tip_radius) @ pose.rotation.T + pose.position
     gaps = np.linalg.norm(scene.fingertip_positions() - contacts, axis=1)[g.active]
     assert len(gaps) >= 2 and np.all(gaps < 3e-3), gaps
+
+
+def test_a_hold_away_from_the_goal_that_comes_no_nearer_is_given_up():
+    """Cube level 4 #12 (impratio 100): its last align step's plan ends with the cube at its goal, and in the
+    grasp it sags and turns away from it. With ``retry_cost`` the loop lets go once the cost has not fallen
+    for ``stall_time`` while the cost over the time left is worth another try; that is not counted as a drop.
+    Without, the cube is held there."""
+    from rrc_opt.evaluation.problems import episode_problem
+    from rrc_opt.model.mujoco_scene import SceneOptions
+
+    state, goal = episode_problem("cube", 4, 12)
+    opts = EpisodeOptions(duration=120.0, plan=PlanOptions(seed=12), scene=SceneOptions(impratio=100.0),
+                          retry_cost=5.0, stop_at="held away from the goal")
+    res = plan_and_execute(state, goal, options=opts)
+    t_stop, text = res.events[-2]  # the last is "episode over"
+    assert text.startswith("held away from the goal")
+    t_hold = [t for t, e in res.events if e == "trajectory done; holding"][-1]
+    assert t_stop - t_hold >= opts.stall_time - 1e-9
+    tr = res.cost_trace
+    during = tr[(tr[:, 0] > t_hold) & (tr[:, 0] <= t_stop)]
+    last = during[during[:, 0] > t_stop - opts.stall_time, 1]
+    assert last.min() > 0.02 and last[-1] * (opts.duration - t_stop) > opts.retry_cost
+    assert last.min() >= during[during[:, 0] <= t_stop - opts.stall_time, 1].min() - 0.005 - 1e-3
+    drops_before = sum(e == "object dropped; releasing" for _, e in res.events)
+    assert res.drops == drops_before
+    held = plan_and_execute(state, goal, options=dataclasses.replace(opts, retry_cost=None, duration=t_stop + 3.0))
+    assert not any(e.startswith("held away") for _, e in held.events)
+    assert held.steps == int(round((t_stop + 3.0) * 1000))
