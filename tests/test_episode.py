@@ -48,7 +48,8 @@ def test_episode_options_are_checked():
     assert EpisodeOptions().goes_direct("cube") and not EpisodeOptions().goes_direct("cuboid")
     assert EpisodeOptions(direct_first=True).goes_direct("cuboid")
     assert not EpisodeOptions(direct_first=()).goes_direct("cube")
-    assert EpisodeOptions().free_motion("cube") is not None and EpisodeOptions().free_motion("cuboid") is None
+    assert EpisodeOptions().free_motion("cube") is not None and EpisodeOptions().free_motion("cuboid") is not None
+    assert EpisodeOptions(timed_moves=("cube",)).free_motion("cuboid") is None
     assert EpisodeOptions(timed_moves=True, motion_timing=None).free_motion("cube") is None
     with pytest.raises(InvalidInputError):
         EpisodeOptions(timed_moves=("cube", 3))
@@ -370,16 +371,18 @@ def test_a_timed_approach_does_not_swing_out_into_the_wall():
 
 
 def test_a_hold_away_from_the_goal_that_comes_no_nearer_is_given_up():
-    """Cube level 4 #12 (impratio 100): its last align step's plan ends with the cube at its goal, and in the
+    """Cube level 4 #12: its last align step's plan ends with the cube at its goal, and in the
     grasp it sags and turns away from it. With ``retry_cost`` the loop lets go once the cost has not fallen
     for ``stall_time`` while the cost over the time left is worth another try; that is not counted as a drop.
     Without, the cube is held there."""
+    from rrc_opt.control.options import FREE_MOTION
     from rrc_opt.evaluation.problems import episode_problem
-    from rrc_opt.model.mujoco_scene import SceneOptions
 
     state, goal = episode_problem("cube", 4, 12)
-    opts = EpisodeOptions(duration=120.0, plan=PlanOptions(seed=12), scene=SceneOptions(impratio=100.0),
-                          retry_cost=5.0, stop_at="held away from the goal")
+    # The options the case was traced with: fingers home between steps, smooth free moves, no moves while planning.
+    smooth = dataclasses.replace(FREE_MOTION, profile="smooth")
+    opts = EpisodeOptions(duration=120.0, plan=PlanOptions(seed=12), retry_cost=5.0, home_between_steps=True,
+                          approach_while_planning=False, motion_timing=smooth, stop_at="held away from the goal")
     res = plan_and_execute(state, goal, options=opts)
     t_stop, text = res.events[-2]  # the last is "episode over"
     assert text.startswith("held away from the goal")

@@ -10,8 +10,11 @@ simulated time) on a :class:`~rrc_opt.model.platform.Platform`: the embedded MuJ
    robot holds still in the simulation for as long as planning took, as the
    real robot would; after a move-to-centre, align or set-down step
    (``plan_during_release``), the plan is made from the state as the fingers
-   let go and runs while they go home, and the robot holds still only for
-   what is left of its time;
+   let go and runs while they back off (and go home, with
+   ``home_between_steps``), and the robot holds still only for
+   what is left of its time; otherwise (``approach_while_planning``) the
+   fingers set off towards the first grasp the planner tries as soon as it
+   picks it;
 2. **approach**: the active fingertips move above their pre-grasp points
    (``approach_clearance`` outside the contacts along their normals, lifted by
    ``approach_lift``; half or a quarter of both for a finger that cannot reach
@@ -33,7 +36,10 @@ simulated time) on a :class:`~rrc_opt.model.platform.Platform`: the embedded MuJ
    object's centre by ``tip_rotation_gain`` x the remaining orientation error
    (the long-axis error for the cuboid; at most ``tip_max_rotation`` per
    adjustment), with the same drop test against the held pose. The held pose
-   (moved along with the tips) is the reference of the object-pose feedback;
+   (moved along with the tips) is the reference of the object-pose feedback.
+   An object held away from the goal that comes no nearer it for
+   ``stall_time`` is let go and planned for again where that is worth its cost
+   (``retry_cost``);
 6. after a drop: **release** (forces off, the tips back along their normals
    and up, the fingers to the start configuration), wait until the object rests
    (at most ``settle_time``), and plan again from there, at most ``max_plans``

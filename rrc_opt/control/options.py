@@ -29,9 +29,11 @@ def _for_object(value: bool | tuple[str, ...], obj: str) -> bool:
 MAX_CONTROL_PERIOD = 1.0
 """Longest :attr:`EpisodeOptions.control_period` [s]."""
 
-FREE_MOTION = TimingOptions(profile="smooth", velocity_limit=10.0, acceleration_limit=200.0, torque_margin=0.05)
+FREE_MOTION = TimingOptions(profile="time_optimal", velocity_limit=10.0, acceleration_limit=200.0, torque_margin=0.05)
 """Limits of the fingers' moves without the object: the robot's joint speed limit, and the torque limit less
-0.05 N m for the joint PD (the torques, not the acceleration bound, set the pace of most moves)."""
+0.05 N m for the joint PD (the torques, not the acceleration bound, set the pace of most moves). Time-optimal:
+an approach's move to the pre-grasp points takes about 0.33 s where the minimum-jerk profile within the same
+limits takes 0.48 s (README's figures)."""
 
 
 @dataclass(frozen=True)
@@ -50,9 +52,9 @@ class EpisodeOptions:
             :data:`FREE_MOTION`); None (or an object not in ``timed_moves``): moves of fixed duration
             (``approach_time``).
         timed_moves: the objects (names) whose episodes time the fingers' free moves by ``motion_timing``;
-            True or False: every object or none. The default, the cube only, is measured: timed moves
-            brought the cube to its goal sooner at every level; the cuboid lost more at level 3 than it
-            gained at level 2 (see README's figures).
+            True or False: every object or none. The default, every object, is measured (README's figures):
+            timed moves bring both objects to their goals sooner. The cuboid lost by them until a timed
+            approach that swings a fingertip into the wall is timed leg by leg.
         approach_clearance: distance [m] of the pre-grasp fingertips from the contacts, along the normals.
         approach_lift: height [m] above the pre-grasp points the fingertips come from.
         grasp_ramp: time [s] over which the fingertip forces ramp up (and down when releasing).
@@ -62,7 +64,9 @@ class EpisodeOptions:
         drop_distance: object position error [m] beyond which the object counts as dropped.
         settle_time: longest wait [s] for the object to come to rest after a drop.
         max_plans: plans per episode at most (plans from an object outside the workspace, e.g. lying on a
-            fingertip, do not count: the fingers go home and the next plan starts when it has settled).
+            fingertip, do not count: the fingers go home and the next plan starts when it has settled). The
+            default, 30, leaves room for the tries of ``retry_cost``: at 12, a traced episode used its plans
+            up at 37 s and held the cube still, away from its goal, for the rest.
         tip_period: period [s] of the tip adjustment while holding (0 switches it off).
         tip_gain: share of the remaining position error corrected per adjustment.
         tip_rotation_gain: share of the remaining orientation error corrected per adjustment (level 4 only).
@@ -143,16 +147,18 @@ class EpisodeOptions:
             :meth:`~.runner.EpisodeRunner.release_for_next`); False: after the release, from the state then.
         approach_while_planning: the fingers start towards the pre-grasp points of the first grasp a plan
             tries when the planner picks it (``PlanStats.first_grasp_time``), while the rest of the plan is
-            made; the approach then goes in from there (or, for another grasp, from there to that one's). False:
-            they wait where they are for the whole plan.
+            made; the approach then goes in from there (or, for another grasp, from there to that one's). Where
+            the plan comes out without that grasp (it failed, or a plan straight to the goal is not kept), a
+            timed move stops when the plan is done and an untimed one is not made. False: they wait where they
+            are for the whole plan.
         retry_cost: an object held at the end of its plan away from the goal (RRC cost above 0.02) that has
             come no nearer it (by 0.005) for ``stall_time`` is let go and planned for again, where its cost
             times the episode's remaining time exceeds this [cost s] (the cost of trying again: about the
             cost an episode integrates until it first reaches its goal); None: held to the end.
         stall_time: see ``retry_cost`` [s].
         home_between_steps: after a move-to-centre, align or set-down step the fingers go home before the
-            next approach (False: they stay where they backed off to, above the object, and the next approach
-            starts from there).
+            next approach (False, the default: they stay where they backed off to, above the object, and the
+            next approach starts from there; the release then takes about 0.45 s instead of 0.65 s).
         stop_at: end the episode early at the first event whose text starts with this (None: run the
             whole ``duration``); the reward then covers the steps run.
     """
@@ -162,14 +168,14 @@ class EpisodeOptions:
     control: ControlOptions = field(default_factory=ControlOptions)
     approach_time: float = 0.4
     motion_timing: TimingOptions | None = field(default_factory=lambda: FREE_MOTION)
-    timed_moves: bool | tuple[str, ...] = ("cube",)
+    timed_moves: bool | tuple[str, ...] = True
     approach_clearance: float = 0.03
     approach_lift: float = 0.05
     grasp_ramp: float = 0.1
     contact_settle: float = 0.05
     drop_distance: float = 0.03
     settle_time: float = 1.0
-    max_plans: int = 12
+    max_plans: int = 30
     tip_period: float = 0.15
     tip_gain: float = 0.5
     tip_rotation_gain: float = 0.5
@@ -198,10 +204,10 @@ class EpisodeOptions:
     min_friction_share: float = 0.6
     firmer_after: int = 2
     firmer_levels: tuple[int, ...] = (1, 2, 3)
-    home_between_steps: bool = True
+    home_between_steps: bool = False
     plan_during_release: bool = True
-    approach_while_planning: bool = False
-    retry_cost: float | None = None
+    approach_while_planning: bool = True
+    retry_cost: float | None = 5.0
     stall_time: float = 3.0
     stop_at: str | None = None
 

@@ -334,15 +334,18 @@ class EpisodeRunner:
         S = res.trajectory.sample(1.0 / self.dt)
         return S["q"], S["dq"], S["ddq"]
 
-    def run_free(self, path: _FreePath) -> None:
-        """Run a move of :meth:`free_path`."""
+    def run_free(self, path: _FreePath, steps: int | None = None) -> Array:
+        """Run a move of :meth:`free_path` (a timed one for at most ``steps`` simulation steps); returns the
+        joint reference (9,) [rad] it ended at."""
         if path.samples is None:
             for q0, q1 in itertools.pairwise(path.qs):
                 self.move(q0, q1, path.duration)
-            return
+            return path.qs[-1]
         Sq, Sdq, Sddq = path.samples
-        for i, k in self.periods(len(Sq)):
+        n = len(Sq) if steps is None else max(1, min(steps, len(Sq)))
+        for i, k in self.periods(n):
             self.step(Sq[i], Sdq[i], Sddq[i], n=k)
+        return path.qs[-1] if n == len(Sq) else Sq[n - 1]
 
     def touches(self, path: _FreePath, pose: Pose) -> bool:
         """Whether a finger of the move ``path`` hits the object at ``pose`` or another finger on the way
@@ -391,15 +394,24 @@ class EpisodeRunner:
             q = self.sim.joint_positions().copy()
             first, lead = plan.stats.first_grasp, plan.stats.first_grasp_time
             if self.o.approach_while_planning and overlap == 0.0 and first is not None and lead < wait:
-                # Towards the first grasp tried as soon as it was chosen, while the rest of the plan was made.
+                # Towards the first grasp tried as soon as it was chosen, while the rest of the plan was made;
+                # on from there where the plan holds that grasp, stopped when the plan came out without it.
                 if lead > 0.0:
                     self.hold(q, lead)
+                on = plan.grasp is first and not self.rejected(plan, direct)
                 t = self.steps
-                q = self.to_pre_grasp(first, state.object_pose)[2]
+                q = self.to_pre_grasp(first, state.object_pose, None if on else
+                                      max(1, int(round((wait - lead) / self.dt))))[2]
                 wait -= lead + (self.steps - t) * self.dt
-            if wait > 0.0:
+            if wait >= 0.5 * self.dt:  # a wait shorter than half a step rounds to none
                 self.hold(q, wait)
         return plan
+
+    def rejected(self, plan: Plan, direct: bool) -> bool:
+        """Whether ``plan``, a plan straight to the goal where ``direct``, is not carried out: it failed or ends
+        farther than ``direct_tolerance`` from the goal."""
+        return direct and plan.status not in ("at_goal", "start_infeasible") and not (
+            plan.found and plan.cost <= self.o.direct_tolerance)
 
     def approach(self, ex: _Executable) -> None:
         """The active fingertips above their pre-grasp points, down to them and in to the contacts; then the
@@ -427,11 +439,12 @@ class EpisodeRunner:
             self.step(q, grasp=grasp, force_scale=(i + k) / n, n=k)
         self.sim.grasped(grasp.active)
 
-    def to_pre_grasp(self, grasp: Grasp, pose: Pose) -> tuple[Array, Array, Array]:
+    def to_pre_grasp(self, grasp: Grasp, pose: Pose, steps: int | None = None) -> tuple[Array, Array, Array]:
         """Move the active fingertips above their pre-grasp points for ``grasp`` of the object at ``pose`` and
         down to them (over the object where the way there would hit it); none of that where they are within
-        :data:`_AT_PRE_GRASP` of those points already. Returns the tip centres at the contacts and the
-        pre-grasp points (each (3, 3) [m]) and the joints (9,) [rad] the move ended at."""
+        :data:`_AT_PRE_GRASP` of those points already. With ``steps``, a timed move for at most that many
+        simulation steps (an untimed one not at all). Returns the tip centres at the contacts and the
+        pre-grasp points (each (3, 3) [m]) and the joint reference (9,) [rad] the move ended at."""
         q = self.sim.joint_positions().copy()
         act = grasp.active
         tips, pre, above = self.pre_grasp(grasp, pose, q)
@@ -440,8 +453,9 @@ class EpisodeRunner:
         path = self.free_path(self.via(q, (above, pre), act), self.o.approach_time)
         if self.touches(path, pose):
             path = self.over(q, pose, above, pre, act, grasp.tip_radius) or path
-        self.run_free(path)
-        return tips, pre, path.qs[-1]
+        if steps is not None and path.samples is None:
+            return tips, pre, q
+        return tips, pre, self.run_free(path, steps)
 
     def over(self, q: Array, pose: Pose, above: Array, pre: Array, active: NDArray[np.bool_],
              tip_radius: float) -> _FreePath | None:
@@ -831,8 +845,7 @@ class EpisodeRunner:
             target = final_goal if direct else self.preliminary_goal(final_goal)
             centring = target is not final_goal
             plan = self.plan(self.carried(target), centring, direct)
-            if direct and plan.status not in ("at_goal", "start_infeasible") and not (
-                    plan.found and plan.cost <= self.o.direct_tolerance):
+            if self.rejected(plan, direct):
                 # Not from here: move-to-centre or align next (this plan does not count towards max_plans).
                 self.direct_failed = True
                 uncounted += 1

@@ -87,8 +87,11 @@ JOINT_NAMES = tuple(
 """The 9 finger joints in the project's order (finger 0, 120, 240; upper, middle, lower)."""
 DEFAULT_JOINT_DAMPING = 0.005
 """Viscous joint damping [N m s / rad] (a small value for numerical calm, not identified on the robot)."""
-IMPRATIO = 10.0
-"""MuJoCo's ratio of frictional to normal constraint impedance (with elliptic cones)."""
+IMPRATIO = 100.0
+"""MuJoCo's ratio of frictional to normal constraint impedance (with elliptic cones). MuJoCo's friction is soft:
+an object loaded below its friction limit slides at a speed about proportional to its load over this ratio
+(a cuboid on a floor tilted by 15 degrees: 0.07 mm/s at 10, 0.007 mm/s at 100), where a real contact holds
+it. At 10, objects held for a minute crept by centimetres in the grasp and fell."""
 WALL_RADIUS = ARENA_RADIUS
 """Inner radius [m] (polygon apothem) of the collision ring that stands for the arena wall."""
 WALL_HEIGHT = 0.04
