@@ -47,10 +47,10 @@ class EpisodeOptions:
         approach_time: duration of each approach move [s] where ``motion_timing`` is None (and of the way
             back home after a release, twice this).
         motion_timing: :class:`~rrc_opt.traj.timing.TimingOptions` of the fingers' moves without the object
-            (approach, back off, home) for the objects of ``timed_moves``: each move is the shortest
-            minimum-jerk move within their joint speed, acceleration and torque limits (default
-            :data:`FREE_MOTION`); None (or an object not in ``timed_moves``): moves of fixed duration
-            (``approach_time``).
+            (approach, back off, home) for the objects of ``timed_moves``: each move is the shortest move of
+            its profile within their joint speed, acceleration and torque limits (default
+            :data:`FREE_MOTION`, time-optimal); None (or an object not in ``timed_moves``): minimum-jerk moves
+            of fixed duration (``approach_time``).
         timed_moves: the objects (names) whose episodes time the fingers' free moves by ``motion_timing``;
             True or False: every object or none. The default, every object, is measured (README's figures):
             timed moves bring both objects to their goals sooner. The cuboid lost by them until a timed

@@ -282,9 +282,10 @@ class EpisodeRunner:
     def free_move(self, qs: list[Array], duration: float) -> None:
         """A move of the fingers alone (no fingertip forces) through the joint positions ``qs`` (each (9,)
         [rad], the first where the fingers are), timed by ``EpisodeOptions.motion_timing``: one move through
-        them all without stopping (a joint spline), the shortest minimum-jerk one within its joint speed,
-        acceleration and torque limits. Where that is None or fails: fixed minimum-jerk moves of
-        ``duration`` [s] from each to the next."""
+        them all without stopping (a joint spline; leg by leg where it would swing a fingertip into the wall,
+        :meth:`swings_out`), the shortest of its profile within its joint speed, acceleration and torque
+        limits. Where that is None or fails: fixed minimum-jerk moves of ``duration`` [s] from each to the
+        next."""
         self.run_free(self.free_path(qs, duration))
 
     def free_path(self, qs: list[Array], duration: float) -> _FreePath:
