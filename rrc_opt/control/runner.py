@@ -566,7 +566,9 @@ class EpisodeRunner:
         The object counts as dropped when it lies more than ``drop_distance`` from the pose the tips' reference
         holds it at, unless (``at_goal``) it lies in the goal region (RRC cost at most :data:`REACH_COST`):
         there, letting go cannot help, and where the object does not follow adjustments of a fraction of a
-        millimetre, the reference moves on without it."""
+        millimetre, the reference moves on without it. At the goal, with ``retry_cost``, the hold also ends
+        (False, with ``stalled`` set) where the object has come no nearer the goal for ``stall_time`` while its
+        cost times the episode's remaining time exceeds ``retry_cost``."""
         g = ex.grasp
         q_ref = ex.end_q
         held = Pose(*ex.end_pose)  # where the tips' reference holds the object
