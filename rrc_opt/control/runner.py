@@ -662,14 +662,16 @@ class EpisodeRunner:
                 if math.sqrt(d @ d) > drop:  # np.linalg.norm's numbers
                     return False
 
-    def release(self, grasp: Grasp | None, q_back: Array | None) -> None:
-        """Forces off, the active tips back along their normals and up, the fingers to ``q_back`` (None: they
-        stay there, above the object); then wait (at most ``settle_time``) for the object to rest."""
+    def release(self, grasp: Grasp | None, q_back: Array | None, legs: list[Array] | None = None) -> None:
+        """Forces off, the active tips back along their normals and up (``legs``: :meth:`back_off_legs` of the
+        joints now, when the caller has them already), the fingers to ``q_back`` (None: they stay there, above the
+        object); then wait (at most ``settle_time``) for the object to rest."""
         q = self.sim.joint_positions().copy()
         self.sim.grasped(None)
         if grasp is not None:
             n = max(1, int(round(self.o.grasp_ramp / self.dt)))
-            legs = self.back_off_legs(grasp, q)
+            if legs is None:
+                legs = self.back_off_legs(grasp, q)
             for i, k in self.periods(n):  # each period at the scale of its end
                 self.step(q, grasp=grasp, force_scale=1.0 - (i + k) / n, n=k)
             if legs:
@@ -714,14 +716,14 @@ class EpisodeRunner:
         if not self.o.plan_during_release:
             self.release(grasp, q_back)
             return
-        q_end = q_back
+        q_end, legs = q_back, None
         if q_end is None:
             q = self.sim.joint_positions().copy()
             legs = self.back_off_legs(grasp, q)
             q_end = legs[-1] if legs else q
         state = State(q_end.copy(), np.zeros(9), self.sim.object_pose(), self.sim.obj)
         start = self.steps
-        self.release(grasp, q_back)
+        self.release(grasp, q_back, legs)
         self.ahead = (state, (self.steps - start) * self.dt)
 
     def firmer_grip(self) -> None:
