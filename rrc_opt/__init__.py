@@ -8,7 +8,7 @@ import logging
 from typing import Any
 
 from . import _proxsuite  # noqa: F401  (first: ProxSuite's baseline build, see rrc_opt._proxsuite)
-from .errors import InvalidInputError, ModelError, RrcOptError
+from .errors import InvalidInputError, ModelError, RoadmapError, RrcOptError
 from .geometry import Pose
 from .model.objects import CUBE, CUBOID, ObjectSpec
 from .model.trifinger import TriFinger
@@ -52,6 +52,7 @@ __all__ = [
     "validate_goal",
     "RrcOptError",
     "InvalidInputError",
+    "RoadmapError",
     "ModelError",
     *_LAZY,
 ]

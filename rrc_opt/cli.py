@@ -8,6 +8,8 @@ drop, printing what happens as it happens, then the reward and the final cost.
 ``rrc-opt eval`` runs a sweep of episodes (objects x levels x episodes x variants) in a process pool or on
 Ray and writes ``episodes.jsonl``, ``summary.md`` and ``summary.json`` (:mod:`rrc_opt.evaluation`);
 ``rrc-opt plot`` draws a sweep's figures; ``rrc-opt render`` writes a video of one episode.
+``rrc-opt roadmap build`` builds an object's roadmap over object poses and caches it on disk
+(:mod:`rrc_opt.planning.roadmap`); ``rrc-opt roadmap check`` says whether a cached one is usable.
 """
 
 from __future__ import annotations
@@ -203,6 +205,39 @@ def _render(args: argparse.Namespace) -> int:
     return 0
 
 
+def _roadmap(args: argparse.Namespace) -> int:
+    from .errors import RoadmapError
+    from .planning import Planner, Roadmap, RoadmapOptions, build_roadmap
+    from .planning.roadmap import default_roadmap_path, fingerprint
+
+    planner = Planner(args.object)
+    path = args.out or default_roadmap_path(planner.obj.name)
+    options = RoadmapOptions(**({} if args.nodes is None else {"nodes": args.nodes}),
+                             **({} if args.grasps_per_rest is None else {"grasps_per_rest": args.grasps_per_rest}))
+    if args.action == "check":
+        from .grasp.sampler import GraspOptions
+        from .traj.rrt import RRTOptions
+
+        try:
+            rm = Roadmap.load(path, fingerprint(planner.robot, planner.obj, GraspOptions(), RRTOptions(), options))
+        except RoadmapError as exc:
+            print(f"rrc-opt: {exc}", file=sys.stderr)
+            return 1
+        print(f"{path}: {rm}")
+        return 0
+    t0 = time.perf_counter()
+
+    def progress(done: int, total: int) -> None:
+        print(f"\r  grasp {done}/{total}, {time.perf_counter() - t0:.0f} s", end="", flush=True)
+
+    print(f"building the {planner.obj.name}'s roadmap ({options})")
+    rm = build_roadmap(planner, options, progress=progress)
+    print()
+    rm.save(path)
+    print(f"wrote {path}: {rm} in {time.perf_counter() - t0:.0f} s")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="rrc-opt", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -263,11 +298,18 @@ def main(argv: list[str] | None = None) -> int:
     rd.add_argument("--out", help="the video file (default: episode.mp4 or episode.gif)")
     rd.add_argument("--frame", metavar="PATH", help="write the last state as a PNG instead of a video")
     rd.add_argument("--base-seed", type=int, default=0, help="seed of the problem sequence")
+    rm = sub.add_parser("roadmap", help="build or check an object's roadmap over object poses")
+    rm.add_argument("action", choices=["build", "check"])
+    rm.add_argument("--object", choices=["cube", "cuboid"], default="cube")
+    rm.add_argument("--out", help="the roadmap file (default: $RRC_OPT_CACHE or ~/.cache/rrc_opt, "
+                                  "roadmap-OBJECT-vN.npz)")
+    rm.add_argument("--nodes", type=int, help="free nodes per grasp (default: RoadmapOptions.nodes)")
+    rm.add_argument("--grasps-per-rest", type=int, help="grasps per rest orientation (default: RoadmapOptions)")
     args = parser.parse_args(argv)
     from .errors import RrcOptError
 
     try:
-        return {"run": _run, "eval": _eval, "plot": _plot, "render": _render}[args.command](args)
+        return {"run": _run, "eval": _eval, "plot": _plot, "render": _render, "roadmap": _roadmap}[args.command](args)
     except RrcOptError as exc:
         print(f"rrc-opt: error: {exc}", file=sys.stderr)
         return 2

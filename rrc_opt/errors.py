@@ -6,7 +6,7 @@ matching built-in (``ValueError``), so callers can catch either.
 
 from __future__ import annotations
 
-__all__ = ["RrcOptError", "InvalidInputError", "ModelError", "MissingDependencyError"]
+__all__ = ["RrcOptError", "InvalidInputError", "ModelError", "MissingDependencyError", "RoadmapError"]
 
 
 class RrcOptError(Exception):
@@ -27,3 +27,8 @@ class ModelError(RrcOptError, RuntimeError):
 class MissingDependencyError(RrcOptError, RuntimeError):
     """Something optional cannot be done here: a system library (OpenGL for rendering) or an optional Python
     package (matplotlib, imageio, Pillow, Ray) is missing. The message names what to install."""
+
+
+class RoadmapError(RrcOptError, ValueError):
+    """A roadmap file is refused: missing, unreadable, of another format version, built from other models or
+    options, or inconsistent. The message names the file and the reason."""

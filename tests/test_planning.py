@@ -61,7 +61,7 @@ def check_path(robot, planner, plan, state, goal, plan_cost, tolerance, substeps
     assert cost == pytest.approx(plan_cost, abs=1e-7)  # acos near 1 amplifies round-off
     assert cost <= tolerance + 1e-7
     o = planner_options(plan)
-    max_step = o.rrt.max_joint_step if plan.produced_by == "rrt" else o.optimize.max_joint_step
+    max_step = o.rrt.max_joint_step if plan.produced_by in ("rrt", "roadmap") else o.optimize.max_joint_step
     assert np.all(np.abs(np.diff(J, axis=0)) <= max_step + 1e-12)
     allowed = [(f"tip_{n}", o) for k, n in enumerate(("0", "120", "240")) if g.active[k] for o in ("object", "floor")]
     worst_drift = 0.0

@@ -27,6 +27,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -34,19 +35,21 @@ from numpy.typing import NDArray
 from .._checks import as_rng, instance
 from ..clock import Clock, WallClock, make_clock
 from ..errors import InvalidInputError
-from ..geometry import Pose, distance, interpolate, path_length, quat_to_matrix
+from ..geometry import Pose, distance, interpolate, path_length, quat_to_matrix, rotation_angle
 from ..grasp.grasp import Grasp, pinch_turn_check
 from ..grasp.sampler import GraspOptions, GraspSampler
 from ..model.collision import CollisionModel
 from ..model.objects import ObjectSpec, get_object
 from ..model.trifinger import TriFinger
-from ..task import Goal, State, goal_cost
+from ..task import Goal, State, goal_cost, resting_faces
 from ..traj.optimize import GoalKind, OptOptions, TrajectoryOptimizer, resample
 from ..traj.rrt import PoseChecker, RRTResult, plan_rrt, shortcut
 from ..workspace import ARENA_RADIUS, MAX_HEIGHT, in_workspace, repair_start, workspace_violation
+from .alignment import resting_orientation
 from .options import PlanOptions
 from .regrasp import plan_regrasp
 from .result import Plan, PlanStats
+from .roadmap import Roadmap, Segment
 from .schedule import Candidate, grasp_schedule
 from .targets import Target, goal_targets, pose_sampler
 from .timing_stage import time_plan
@@ -63,6 +66,9 @@ Path = tuple[Array, Array, Array]
 
 # max over directions of the RRC position cost per metre of position error: sqrt(1/0.39^2 + 1/0.1^2) / 2
 _POSITION_COST_GAIN = math.hypot(1 / (2 * ARENA_RADIUS), 1 / MAX_HEIGHT) / 2
+_REST_ALIGNED = math.radians(5.0)
+"""A start turned less than this [rad] from the resting orientation nearest the goal's is aligned: the roadmap
+then plans no set-down towards that orientation."""
 
 
 class Planner:
@@ -73,12 +79,24 @@ class Planner:
         robot: the :class:`~rrc_opt.TriFinger` (loaded when None).
     """
 
-    def __init__(self, obj: ObjectSpec | str, robot: TriFinger | None = None) -> None:
+    def __init__(self, obj: ObjectSpec | str, robot: TriFinger | None = None, roadmap: Roadmap | None = None) -> None:
         self.robot = TriFinger.load() if robot is None else instance(robot, "robot", TriFinger)
         self.collision = CollisionModel(self.robot, obj)
         self.obj: ObjectSpec = self.collision.obj
         self._samplers: dict[GraspOptions, GraspSampler] = {}
         self._optimizers: dict[tuple[OptOptions, bool], TrajectoryOptimizer] = {}
+        self.roadmap: Roadmap | None = None
+        self._roadmap_grasps: list[Grasp] = []
+        self.use_roadmap(roadmap)
+
+    def use_roadmap(self, roadmap: Roadmap | None) -> None:
+        """Plan with ``roadmap`` first (:mod:`~rrc_opt.planning.roadmap`; where it finds no path, the loop
+        goes on as without it), or without one (None)."""
+        instance(roadmap, "roadmap", Roadmap, allow_none=True)
+        if roadmap is not None and roadmap.obj != self.obj.name:
+            raise InvalidInputError(f"this planner is for the {self.obj.name}; got a roadmap of the {roadmap.obj}")
+        self.roadmap = roadmap
+        self._roadmap_grasps = [] if roadmap is None else roadmap.grasps(self.obj, self.collision.tip_radius)
 
     def optimizer(self, options: OptOptions, wall_limit: bool = False) -> TrajectoryOptimizer:
         """The trajectory optimiser for ``options`` (built on first use); ``wall_limit``: IPOPT stops at
@@ -215,6 +233,10 @@ class _Run:
             if regrasp is not None:
                 return self.done(regrasp)
         targets = goal_targets(self.goal, start)
+        if o.roadmap and self.planner.roadmap is not None:
+            plan = self.roadmap_plan(targets)
+            if plan is not None:
+                return self.done(plan)
         best: _Attempt | None = None  # the search whose path came nearest the goal
         stopped_early, tol_next = False, math.nan
         attempt = -1
@@ -283,15 +305,93 @@ class _Run:
             return self.finish(search, tol), None
         return None, search
 
-    def finish(self, search: _Attempt, tol: float) -> Plan:
-        """A successful plan from an RRT path: shortcut (while budget is left) and optimised (unless
-        ``rrt_only`` or too little budget is left)."""
+    def roadmap_plan(self, targets: list[Target]) -> Plan | None:
+        """A plan from the planner's roadmap (:meth:`~rrc_opt.planning.roadmap.Roadmap.query`), or None.
+
+        Only at level 4 from a start that is not resting in the orientation nearest the goal's
+        (:func:`~rrc_opt.planning.alignment.resting_orientation`): from there the loop's own search does
+        better. A path straight to a goal target ends like an RRT path (:meth:`finish`). Failing that, a
+        path to the start's place on the floor in that resting orientation, and from there a plan of the
+        loop without the roadmap. Each segment is shortcut (``shortcuts`` attempts of the roadmap's
+        options), each that ends set down timed."""
+        rm, o, stats = self.planner.roadmap, self.o, self.stats
+        assert rm is not None
+        grasps = self.planner._roadmap_grasps
+        realisers = [self.realiser(g) for g in grasps]
+        checkers: dict[int, PoseChecker] = {}
+
+        def realise(g: int, p: Array, q: Array, seed: Array) -> Array | None:
+            self.clock.charge("pose_check")
+            return realisers[g](p, q, seed)
+
+        def checker(g: int) -> PoseChecker:
+            if g not in checkers:
+                checkers[g] = PoseChecker(realisers[g], o.rrt.max_joint_step, o.rrt.edge_resolution,
+                                          pinch_turn_check(grasps[g]), self.clock)
+            return checkers[g]
+
+        def query(goals: list[Target]) -> list[Segment] | None:
+            tr = time.perf_counter()
+            self.clock.charge("rrt_node", rm.n_nodes)  # (the nearest-node scans and the graph search)
+            found = rm.query(self.start, self.state.q, goals, grasps, realise, checker)
+            stats.time_rrt += time.perf_counter() - tr
+            return found
+
+        start = self.start
+        rest = resting_orientation(self.goal.pose.orientation, self.planner.obj)
+        if self.goal.level != 4 or rotation_angle(rest, start.orientation) <= _REST_ALIGNED:
+            return None
+        segments, tail = query(targets), None
+        if segments is None:
+            via = Pose([start.position[0], start.position[1], resting_faces(self.planner.obj)[1]], rest)
+            segments = query([(via.position, via.orientation)])
+            if segments is not None:
+                # The rest of the budget: from an aligned start the loop's own search is the better one.
+                sub = dataclasses.replace(o, roadmap=False, regrasp="never", seed=o.seed + 1,
+                                          budget=max(self.left() - self.setup, 1e-3))
+                tail = self.planner.plan(State(self.state.q, np.zeros(9), via, self.planner.obj), self.goal,
+                                         options=sub, clock=self.clock)
+                if not tail.found or tail.follow_up is not None or tail.tolerance >= o.tolerance_max:
+                    segments = None
+        stats.checks += sum(c.checks for c in checkers.values())
+        if segments is None:
+            return None
+        stats.roadmap_segments = len(segments)
+        stats.grasps_tried += len(segments)
+        if stats.first_grasp is None:
+            stats.first_grasp, stats.first_grasp_time = segments[0].grasp, self.clock.now() - self.t0
+        if tail is None:
+            *segments, last = segments
+            tol = o.tolerance_min
+            res = RRTResult(True, last.positions, last.quaternions, last.joints,
+                            self.cost(last.positions[-1], last.quaternions[-1]), 0, 0, 0.0)
+            tail = self.finish(_Attempt(last.grasp, targets[last.target], checker(last.index), tol, res), tol,
+                               "roadmap", rm.options.shortcuts)
+            if segments and o.timing is not None:
+                tail = time_plan(self.planner.robot, self.sampler, tail, o.timing, o.time_raw, stats, self.clock)
+        plan = tail
+        for seg in reversed(segments):
+            P, Q, J = shortcut(checker(seg.index), seg.positions, seg.quaternions, seg.joints, rm.options.shortcuts,
+                               self.rng, self.deadline)
+            part = Plan("success", seg.grasp, P, Q, J, P, Q, J, plan.cost, plan.tolerance, produced_by="roadmap",
+                        stats=stats, set_down_pose=Pose(P[-1], Q[-1]), follow_up=plan)
+            if o.timing is not None:
+                part = time_plan(self.planner.robot, self.sampler, part, o.timing, o.time_raw, stats, self.clock)
+            plan = part
+        return plan
+
+    def finish(self, search: _Attempt, tol: float, source: Literal["rrt", "roadmap"] = "rrt",
+               shortcuts: int | None = None) -> Plan:
+        """A successful plan from an RRT (or roadmap) path: shortcut (while budget is left; ``shortcuts``
+        attempts, default ``rrt.n_shortcuts``) and optimised (unless ``rrt_only`` or too little budget is
+        left)."""
         o, stats, res = self.o, self.stats, search.result
         P, Q, J = res.positions, res.quaternions, res.joints
         if self.left() > 0:
             ts = time.perf_counter()
             n0 = search.checker.checks
-            P, Q, J = shortcut(search.checker, P, Q, J, o.rrt.n_shortcuts, self.rng, self.deadline)
+            n = o.rrt.n_shortcuts if shortcuts is None else shortcuts
+            P, Q, J = shortcut(search.checker, P, Q, J, n, self.rng, self.deadline)
             stats.time_shortcut += time.perf_counter() - ts
             stats.checks += search.checker.checks - n0
         if o.mode != "rrt_only" and self.left() < o.optimize.max_time:
@@ -303,8 +403,8 @@ class _Run:
             if path is not None:
                 Po, Qo, Jo = path
                 return Plan("success", search.grasp, Po, Qo, Jo, P, Q, J, self.cost(Po[-1], Qo[-1]), tol,
-                            produced_by="rrt+opt", stats=stats)
-        return Plan("success", search.grasp, P, Q, J, P, Q, J, self.cost(P[-1], Q[-1]), tol, produced_by="rrt",
+                            produced_by="rrt+opt" if source == "rrt" else "roadmap+opt", stats=stats)
+        return Plan("success", search.grasp, P, Q, J, P, Q, J, self.cost(P[-1], Q[-1]), tol, produced_by=source,
                     stats=stats)
 
     def optimizer(self) -> TrajectoryOptimizer:

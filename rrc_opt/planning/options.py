@@ -61,6 +61,9 @@ class PlanOptions:
             ``grasp_share``: the goal-holding search ends there).
         via_fractions: where the set-down poses lie, tried in turn: the start's position moved by these
             fractions of the way to the goal's (x, y), on the floor, in the start orientation.
+        roadmap: plan with the planner's roadmap first when it has one
+            (:meth:`~rrc_opt.planning.Planner.use_roadmap`); where the roadmap finds no path, the loop goes on
+            without it.
         via_lift: height [m] above the set-down pose that the first plan ends at (the object is carried,
             not dragged over the floor, and then lowered by this much).
     """
@@ -82,6 +85,7 @@ class PlanOptions:
     via_fractions: tuple[float, ...] = (0.6, 0.3)
     via_lift: float = 0.015
     clock: ClockKind = "work"
+    roadmap: bool = True
 
     def __post_init__(self) -> None:
         check_fields(
@@ -92,7 +96,7 @@ class PlanOptions:
             optimize=partial(instance, cls=OptOptions), timing=partial(instance, cls=TimingOptions, allow_none=True),
             budget=partial(number, strict=True), grasp_share=partial(number, strict=True, high=1.0),
             regrasp_after=partial(number, strict=True, high=1.0), via_lift=partial(number, high=0.05),
-            max_attempts=partial(integer, low=1), seed=integer, time_raw=flag,
+            max_attempts=partial(integer, low=1), seed=integer, time_raw=flag, roadmap=flag,
             tolerance_min=partial(number, strict=True), tolerance_max=partial(number, strict=True),
         )
         if self.tolerance_min > self.tolerance_max:

@@ -61,7 +61,7 @@ def plan_regrasp(plan: PlanFunction, obj: ObjectSpec, state: State, goal: Goal, 
         lifted = Pose([xy[0], xy[1], lowest + options.via_lift], start.orientation)
         if not in_workspace(obj.corners, lifted.position, lifted.rotation):
             continue
-        sub = dataclasses.replace(options, regrasp="never", seed=options.seed + 101 * (i + 1))
+        sub = dataclasses.replace(options, regrasp="never", roadmap=False, seed=options.seed + 101 * (i + 1))
         first = plan(state, Goal(lifted, 3, obj), dataclasses.replace(sub, budget=0.3 * share))
         if (not first.found or first.tolerance >= options.tolerance_max
                 or (options.timing is not None and first.trajectory is None)):

@@ -24,9 +24,9 @@ PlanStatus = Literal["success", "no_feasible_grasp", "budget_exceeded", "goal_no
 and no path came close enough; ``start_infeasible``: the object lies outside the workspace
 (:attr:`PlanStats.start_violation` says where); ``at_goal``: the start already lies within the smallest goal
 region (``tolerance_min``), nothing to do."""
-Producer = Literal["opt", "rrt+opt", "rrt", ""]
-"""What produced a plan's path: the optimisation from a straight line, the optimised RRT path, the RRT path
-(empty on failure)."""
+Producer = Literal["opt", "rrt+opt", "rrt", "roadmap+opt", "roadmap", ""]
+"""What produced a plan's path: the optimisation from a straight line, the optimised RRT path, the RRT path,
+the optimised roadmap path, the roadmap path (:mod:`~rrc_opt.planning.roadmap`; empty on failure)."""
 STATUSES: tuple[PlanStatus, ...] = get_args(PlanStatus)
 PRODUCERS: tuple[Producer, ...] = get_args(Producer)
 
@@ -63,6 +63,8 @@ class PlanStats:
         first_grasp: the first grasp a path was searched for (None when none was); first_grasp_time: when
             that search began [s], on the planning clock from the run's start (nan when none did). A robot
             may start towards that grasp then, while the rest of the plan is made.
+        roadmap_segments: for a plan from the roadmap, its grasps (the object set down between them; 0 for a
+            plan made without the roadmap).
     """
 
     planner: str = ""
@@ -94,6 +96,7 @@ class PlanStats:
     regrasp: RegraspStats | None = None
     first_grasp: Grasp | None = None
     first_grasp_time: float = math.nan
+    roadmap_segments: int = 0
 
 
 @dataclass(frozen=True)
