@@ -104,7 +104,8 @@ def _eval(args: argparse.Namespace) -> int:
         levels = [int(v) for v in args.levels.split(",") if v]
     except ValueError as exc:
         raise InvalidInputError(f"levels must be a comma-separated list of 1-4, got {args.levels!r}") from exc
-    specs = sweep_specs(objects, levels, args.episodes, variants, args.duration, args.base_seed, args.first)
+    specs = sweep_specs(objects, levels, args.episodes, variants, args.duration, args.base_seed, args.first,
+                        args.starts)
     command = "rrc-opt " + " ".join(sys.argv[1:]) if args.command_text is None else args.command_text
     print(f"== rrc_opt: {len(specs)} episodes ({len(objects)} objects x {len(levels)} levels x "
           f"{args.episodes} episodes x {len(variants)} variants), {args.duration:g} s each, into {args.out}")
@@ -266,6 +267,8 @@ def main(argv: list[str] | None = None) -> int:
     ev.add_argument("--out", default="results", help="output folder")
     ev.add_argument("--resume", action="store_true", help="skip the episodes already in OUT/episodes.jsonl")
     ev.add_argument("--base-seed", type=int, default=0, help="seed of the problem sequence")
+    ev.add_argument("--starts", choices=["standard", "anywhere"], default="standard",
+                    help="start distribution: the RRC's, or anywhere (against the wall, the cuboid on its end)")
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
     ev.add_argument("--command-text", help=argparse.SUPPRESS)
     fmt = argparse.RawDescriptionHelpFormatter

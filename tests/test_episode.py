@@ -398,3 +398,30 @@ def test_a_hold_away_from_the_goal_that_comes_no_nearer_is_given_up():
     held = plan_and_execute(state, goal, options=dataclasses.replace(opts, retry_cost=None, duration=t_stop + 3.0))
     assert not any(e.startswith("held away") for _, e in held.events)
     assert held.steps == int(round((t_stop + 3.0) * 1000))
+
+
+@pytest.mark.parametrize("obj,level,index", [("cube", 4, 0), ("cube", 4, 3), ("cuboid", 3, 1)])
+def test_the_robot_never_stands_still_for_a_plan_longer_than_the_bound(obj, level, index):
+    """Every stretch the robot stands still waiting for a plan is recorded (without
+    ``approach_while_planning`` they add up to the planning time charged) and none is longer than
+    ``max_plan_wait``; each begins at a plan's event and lasts no longer than that plan's time."""
+    from rrc_opt.control.episode import max_plan_wait
+    from rrc_opt.evaluation.problems import episode_problem
+
+    state, goal = episode_problem(obj, level, index)
+    sim = build_scene(obj)
+    for awp in (True, False):
+        options = EpisodeOptions(duration=12.0, approach_while_planning=awp, plan=PlanOptions(seed=index))
+        res = plan_and_execute(state, goal, options=options, platform=sim)
+        bound = max_plan_wait(options)
+        plan_events = [t for t, e in res.events if e.startswith("plan ")]
+        assert len(res.plans) >= 2 and len(res.plan_waits) >= 1
+        for t, d in res.plan_waits:
+            assert 0.0 < d <= bound
+            k = max(i for i, te in enumerate(plan_events) if te <= t + 1e-9)  # the plan it waits for
+            assert d <= res.plans[k].stats.work_time + 1e-9
+        total = sum(d for _, d in res.plan_waits)
+        if awp:
+            assert total <= res.planning_time + 1e-9
+        else:  # (each wait rounds to a step)
+            assert total == pytest.approx(res.planning_time, abs=1e-3 * len(res.plans))

@@ -48,6 +48,35 @@ def test_problem_of_an_episode_is_fixed_by_its_cell_and_index():
             episode_problem(*bad)
 
 
+def test_starts_anywhere_lie_in_the_arena_against_the_wall_and_on_the_cuboid_end_with_the_same_goals():
+    from rrc_opt.evaluation.problems import NEAR_WALL
+    from rrc_opt.model.objects import get_object
+    from rrc_opt.workspace import ARENA_RADIUS, workspace_violation
+
+    for obj in ("cube", "cuboid"):
+        spec = get_object(obj)
+        near, standing, far = 0, 0, 0
+        for i in range(60):
+            state, goal = episode_problem(obj, 3, i, starts="anywhere")
+            standard = episode_problem(obj, 3, i)
+            assert goal.pose == standard[1].pose  # the same goal as the RRC's start distribution
+            p = state.object_pose
+            assert workspace_violation(spec.corners, p) == ""
+            corners = p.transform(spec.corners)
+            assert abs(corners[:, 2].min()) < 1e-9  # on the floor
+            gap = ARENA_RADIUS - (corners[:, 0] ** 2 + corners[:, 1] ** 2).max() ** 0.5
+            near += gap <= NEAR_WALL
+            far += gap > 0.06
+            standing += abs(p.rotation[2, 1]) > 1 - 1e-9 and obj == "cuboid"
+            assert episode_problem(obj, 3, i, starts="anywhere")[0].object_pose == p  # seeded
+        assert near >= 60 // 3 and far >= 5
+        assert (standing >= 60 // 8) if obj == "cuboid" else standing == 0
+    with pytest.raises(InvalidInputError, match="starts"):
+        episode_problem("cube", 1, 0, starts="wall")
+    with pytest.raises(InvalidInputError, match="starts"):
+        sweep_specs(["cube"], [2], 1, VARIANTS, starts="corner")
+
+
 def test_specs_are_checked_before_anything_runs():
     with pytest.raises(InvalidInputError):
         sweep_specs(["cube"], [2], 1, {"bad": {"plan.no_such_option": 1}})
@@ -70,6 +99,7 @@ def test_rows_have_every_field_and_the_same_episode_twice_is_identical(serial, t
     rows, _ = serial
     assert len(rows) == 4 and all(r["status"] == "ok" for r in rows)
     assert all(tuple(r) == ROW_FIELDS for r in rows)
+    assert all(r["starts"] == "standard" and r["gave_up"] is False for r in rows)
     again = run_sweep(_specs()[:1], tmp_path, jobs=1)
     first = next(r for r in rows if row_key(r) == row_key(again[0]))
     assert _machine_free([first]) == _machine_free(again)  # the reward bit for bit

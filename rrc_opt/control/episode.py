@@ -87,6 +87,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._checks import instance
+from ..clock import WORK_COSTS
 from ..errors import InvalidInputError
 from ..geometry import Pose
 from ..model.mujoco_scene import MujocoScene
@@ -98,7 +99,19 @@ from ..task import Goal, State
 from .options import EpisodeOptions
 from .runner import EpisodeOver, EpisodeRunner, orientation_correction
 
-__all__ = ["EpisodeOptions", "EpisodeResult", "plan_and_execute", "orientation_correction"]
+__all__ = ["EpisodeOptions", "EpisodeResult", "plan_and_execute", "orientation_correction", "max_plan_wait",
+           "PLAN_OVERRUN"]
+
+PLAN_OVERRUN = 0.05
+"""How far past its budget [s] a plan may run on the work clock: the last unit of work it started (an RRT
+step, a shortcut, a timing) ends within a few milliseconds."""
+
+
+def max_plan_wait(options: EpisodeOptions) -> float:
+    """The longest the robot stands still waiting for one plan [s] with ``options`` on the work clock: the
+    plan's budget, the planning loop's fixed cost and :data:`PLAN_OVERRUN`. With
+    ``approach_while_planning`` it usually waits only until the planner picks its first grasp."""
+    return float(options.plan.budget + WORK_COSTS.plan + PLAN_OVERRUN)
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
@@ -124,6 +137,10 @@ class EpisodeResult:
             :data:`~rrc_opt.control.runner.REACH_COST` (0.02); None when no step was.
         status: ``"ok"``, or ``"loop_error: <exception>"`` when the planner, the controller or a solver
             failed mid-episode (the robot then held still to the end; the reward covers every step).
+        plan_waits: ``(simulated time [s], duration [s])`` of every stretch the robot stood still waiting for a
+            plan; each is at most :func:`max_plan_wait` of the options.
+        gave_up_at: simulated time [s] at which the loop stopped trying, its ``max_plans`` plans used up with
+            the object away from the goal (it then held still to the end); None when it did not.
     """
 
     reward: float
@@ -138,6 +155,8 @@ class EpisodeResult:
     reach_time: float | None = None
     planning_time: float = 0.0
     status: str = "ok"
+    plan_waits: list[tuple[float, float]] = field(default_factory=list)
+    gave_up_at: float | None = None
 
     @property
     def mean_cost(self) -> float:
@@ -239,4 +258,6 @@ def plan_and_execute(state: State, goal: Goal, *, options: EpisodeOptions | None
         reach_time=None if runner.reach_step is None else runner.reach_step * runner.dt,
         planning_time=runner.planning_time,
         status=status,
+        plan_waits=runner.plan_waits,
+        gave_up_at=runner.gave_up_at,
     )

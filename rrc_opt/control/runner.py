@@ -172,6 +172,8 @@ class EpisodeRunner:
         self.events: list[tuple[float, str]] = []
         self.plans: list[Plan] = []
         self.drops = 0
+        self.plan_waits: list[tuple[float, float]] = []  # (when [s], how long [s]) the robot stood still for a plan
+        self.gave_up_at: float | None = None  # when the loop stopped trying (its plans used up), None: it did not
         self.pushes = 0
         self.preliminary = 0  # move-to-centre and align plans made
         self.direct_failed = False  # a plan straight to the goal failed from where the object lies now
@@ -398,15 +400,20 @@ class EpisodeRunner:
                 # Towards the first grasp tried as soon as it was chosen, while the rest of the plan was made;
                 # on from there where the plan holds that grasp, stopped when the plan came out without it.
                 if lead > 0.0:
-                    self.hold(q, lead)
+                    self.wait_for_plan(q, lead)
                 on = plan.grasp is first and not self.rejected(plan, direct)
                 t = self.steps
                 q = self.to_pre_grasp(first, state.object_pose, None if on else
                                       max(1, int(round((wait - lead) / self.dt))))[2]
                 wait -= lead + (self.steps - t) * self.dt
             if wait >= 0.5 * self.dt:  # a wait shorter than half a step rounds to none
-                self.hold(q, wait)
+                self.wait_for_plan(q, wait)
         return plan
+
+    def wait_for_plan(self, q: Array, seconds: float) -> None:
+        """Hold still at ``q`` for ``seconds`` of planning, recorded in :attr:`plan_waits`."""
+        self.plan_waits.append((self.steps * self.dt, seconds))
+        self.hold(q, seconds)
 
     def rejected(self, plan: Plan, direct: bool) -> bool:
         """Whether ``plan``, a plan straight to the goal where ``direct``, is not carried out: it failed or ends
@@ -923,4 +930,5 @@ class EpisodeRunner:
             self.log("object dropped; releasing")
             self.release(ex.grasp, q_home)
         self.log(f"{self.o.max_plans} plans used; holding still")
+        self.gave_up_at = self.steps * self.dt
         self.hold(self.sim.joint_positions().copy(), self.o.duration)

@@ -124,12 +124,13 @@ def plot_rewards(rows: Sequence[Row], path: str | pathlib.Path) -> pathlib.Path:
 
 def spec_of_row(row: Mapping[str, Any], base_seed: int = 0, duration: float | None = None) -> EpisodeSpec:
     """The :class:`~rrc_opt.evaluation.EpisodeSpec` of a row of ``episodes.jsonl``: its object, level, seed,
-    variant and overrides (``options``), its duration unless ``duration`` [s] is given, and ``base_seed``
-    (rows do not record it)."""
+    variant and overrides (``options``), its start distribution, its duration unless ``duration`` [s] is given,
+    and ``base_seed`` (rows do not record it)."""
     try:
         overrides = tuple(sorted(dict(row["options"] or {}).items()))
         return EpisodeSpec(str(row["object"]), int(row["level"]), int(row["seed"]), str(row["variant"]), overrides,
-                           float(row["duration"] if duration is None else duration), int(base_seed))
+                           float(row["duration"] if duration is None else duration), int(base_seed),
+                           row.get("starts") or "standard")
     except (KeyError, TypeError, ValueError) as exc:
         raise InvalidInputError(f"not a row of episodes.jsonl: {dict(row)!r} ({exc})") from exc
 
@@ -137,7 +138,7 @@ def spec_of_row(row: Mapping[str, Any], base_seed: int = 0, duration: float | No
 def trace_episode(spec: EpisodeSpec) -> EpisodeResult:
     """Run the episode ``spec`` as the sweep runs it and return its whole result (the cost trace, every
     10 ms, and the events included)."""
-    state, goal = episode_problem(spec.obj, spec.level, spec.index, spec.base_seed)
+    state, goal = episode_problem(spec.obj, spec.level, spec.index, spec.base_seed, spec.starts)
     options = spec.options()
     return plan_and_execute(state, goal, options=options, platform=options.scene.build(spec.obj))
 

@@ -136,7 +136,7 @@ def record_episode(spec: EpisodeSpec, interval: float = 0.01, scene: RecordingSc
     :class:`RecordingScene` of the spec's object to run on, with its own interval (default: a new one)."""
     options = spec.options()
     sim = recording_scene(spec.obj, interval, options.scene) if scene is None else scene
-    state, goal = episode_problem(spec.obj, spec.level, spec.index, spec.base_seed)
+    state, goal = episode_problem(spec.obj, spec.level, spec.index, spec.base_seed, spec.starts)
     result = plan_and_execute(state, goal, options=options, platform=sim)
     times, qpos = sim.times, sim.qpos
     if times[-1] < result.steps * float(sim.model.opt.timestep) - 1e-12:  # the end state as well

@@ -29,7 +29,7 @@ from ..model.platform import Platform, make_platform
 from ..planning import PlanOptions, planner_for
 from ..task import evaluate_state
 from .bounds import lower_bound
-from .problems import OBJECT_IDS, episode_problem
+from .problems import OBJECT_IDS, STARTS, Starts, episode_problem
 from .variants import apply_overrides
 
 __all__ = ["EpisodeSpec", "ROW_FIELDS", "WALL_FIELDS", "Backend", "sweep_specs", "run_episode", "run_sweep",
@@ -43,13 +43,15 @@ Row = dict[str, Any]
 
 ROW_FIELDS = ("object", "level", "seed", "variant", "options", "duration", "reward", "final_cost", "initial_cost",
               "reach_time", "drops", "plans", "steps", "planning_time", "reward_bound", "wall_planning",
-              "wall_simulation", "wall_total", "status", "error")
-"""The fields of an episode's row. ``seed`` is the episode's index in its cell; ``options`` its variant's
-overrides; ``reach_time`` the first simulated time [s] at which the cost was at most 0.02 (null: never);
-``planning_time`` the simulated time [s] charged for planning; ``reward_bound`` the reward no motion within
-the limits can beat (:func:`~rrc_opt.evaluation.bounds.lower_bound`); ``wall_*`` wall times [s]; ``status``
-``"ok"``, ``"loop_error"`` (the loop failed mid-episode and held still to the end: the reward counts, ``error``
-holds the exception) or ``"error"`` (the episode raised: no reward, ``error`` holds the exception)."""
+              "wall_simulation", "wall_total", "status", "error", "starts", "gave_up")
+"""The fields of an episode's row. ``seed`` is the episode's index in its cell; ``options`` its variant's overrides;
+``reach_time`` the first simulated time [s] at which the cost was at most 0.02 (null: never); ``planning_time``
+the simulated time [s] charged for planning; ``reward_bound`` the reward no motion within the limits can beat
+(:func:`~rrc_opt.evaluation.bounds.lower_bound`); ``wall_*`` wall times [s]; ``starts`` the start
+distribution; ``gave_up`` whether the loop stopped trying before the end (its plans used up while the object was
+away from the goal); ``status`` ``"ok"``, ``"loop_error"`` (the loop failed mid-episode and held still to the end:
+the reward counts, ``error`` holds the exception) or ``"error"`` (the episode raised: no reward, ``error`` holds
+the exception)."""
 WALL_FIELDS = ("wall_planning", "wall_simulation", "wall_total")
 """The fields that depend on the machine (everything else depends only on the episode)."""
 
@@ -62,6 +64,7 @@ class EpisodeSpec:
         obj: ``"cube"`` or ``"cuboid"``. level: 1-4. index: the episode's index in its cell (its seed).
         variant: the variant's name; overrides: its overrides as ``(path, value)`` pairs.
         duration: episode length [s] of simulated time. base_seed: the seed of the problem sequence.
+        starts: the start distribution (:data:`~rrc_opt.evaluation.problems.STARTS`).
     """
 
     obj: str
@@ -71,6 +74,7 @@ class EpisodeSpec:
     overrides: tuple[tuple[str, Any], ...] = ()
     duration: float = 120.0
     base_seed: int = 0
+    starts: Starts = "standard"
 
     def options(self) -> EpisodeOptions:
         """The episode's options: the defaults with the plan seed set to the index, then the overrides."""
@@ -80,7 +84,7 @@ class EpisodeSpec:
 
 def sweep_specs(objects: Sequence[str], levels: Sequence[int], episodes: int,
                 variants: Mapping[str, Mapping[str, Any]], duration: float = 120.0, base_seed: int = 0,
-                first: int = 0) -> list[EpisodeSpec]:
+                first: int = 0, starts: Starts = "standard") -> list[EpisodeSpec]:
     """Every episode of the sweep, checked: objects x levels x episode indices ``first .. first + episodes - 1``
     x variants (name -> overrides). Bad objects, levels, counts or overrides raise here, before any episode
     runs."""
@@ -94,7 +98,9 @@ def sweep_specs(objects: Sequence[str], levels: Sequence[int], episodes: int,
         raise InvalidInputError(f"episodes must be an integer >= 1, got {episodes!r}")
     if not variants:
         raise InvalidInputError("at least one variant is needed")
-    specs = [EpisodeSpec(o, int(lv), i, name, tuple(sorted(ov.items())), float(duration), base_seed)
+    if starts not in STARTS:
+        raise InvalidInputError(f"starts must be one of {STARTS}, got {starts!r}")
+    specs = [EpisodeSpec(o, int(lv), i, name, tuple(sorted(ov.items())), float(duration), base_seed, starts)
              for o in objects for lv in levels for name, ov in variants.items() for i in range(first, first + episodes)]
     for spec in {(s.variant, json.dumps(s.overrides, sort_keys=True)): s for s in specs}.values():
         spec.options()  # raises on a bad override
@@ -102,14 +108,14 @@ def sweep_specs(objects: Sequence[str], levels: Sequence[int], episodes: int,
 
 
 def row_key(row: Mapping[str, Any]) -> tuple[Any, ...]:
-    """What identifies an episode: object, level, seed, variant and its options."""
+    """What identifies an episode: object, level, seed, variant and its options, duration and starts."""
     return (row["object"], row["level"], row["seed"], row["variant"], json.dumps(row["options"], sort_keys=True),
-            row.get("duration"))
+            row.get("duration"), row.get("starts") or "standard")
 
 
 def _spec_key(spec: EpisodeSpec) -> tuple[Any, ...]:
     return row_key({"object": spec.obj, "level": spec.level, "seed": spec.index, "variant": spec.variant,
-                    "options": dict(spec.overrides), "duration": spec.duration})
+                    "options": dict(spec.overrides), "duration": spec.duration, "starts": spec.starts})
 
 
 _SCENES: dict[tuple[str, SceneOptions, str], Platform] = {}
@@ -132,9 +138,9 @@ def run_episode(spec: EpisodeSpec) -> Row:
     row with ``status`` ``"error"``."""
     t0 = time.perf_counter()
     row: Row = {"object": spec.obj, "level": spec.level, "seed": spec.index, "variant": spec.variant,
-                "options": dict(spec.overrides), "duration": spec.duration}
+                "options": dict(spec.overrides), "duration": spec.duration, "starts": spec.starts}
     try:
-        state, goal = episode_problem(spec.obj, spec.level, spec.index, spec.base_seed)
+        state, goal = episode_problem(spec.obj, spec.level, spec.index, spec.base_seed, spec.starts)
         options = spec.options()
         scene = platform_for(spec.obj, options)
         res = plan_and_execute(state, goal, options=options, platform=scene)
@@ -145,7 +151,7 @@ def run_episode(spec: EpisodeSpec) -> Row:
                    plans=len(res.plans), steps=res.steps,
                    planning_time=res.planning_time, wall_planning=res.wall_time["planning"],
                    wall_simulation=res.wall_time["simulation"],
-                   status="ok" if res.status == "ok" else "loop_error",
+                   gave_up=res.gave_up_at is not None, status="ok" if res.status == "ok" else "loop_error",
                    error=None if res.status == "ok" else res.status.partition(": ")[2])
     except Exception as exc:  # the sweep records what went wrong and goes on
         logger.exception("episode %s failed", spec)

@@ -67,8 +67,9 @@ Path = tuple[Array, Array, Array]
 # max over directions of the RRC position cost per metre of position error: sqrt(1/0.39^2 + 1/0.1^2) / 2
 _POSITION_COST_GAIN = math.hypot(1 / (2 * ARENA_RADIUS), 1 / MAX_HEIGHT) / 2
 _REST_ALIGNED = math.radians(5.0)
-"""A start turned less than this [rad] from the resting orientation nearest the goal's is aligned: the roadmap
-then plans no set-down towards that orientation."""
+"""A start turned less than this [rad] from the resting orientation nearest the goal's (for an object whose
+cost compares only its long axis: whose long axis is that close to that orientation's) is aligned: the
+roadmap is not searched from there."""
 
 
 class Planner:
@@ -338,8 +339,15 @@ class _Run:
             return found
 
         start = self.start
-        rest = resting_orientation(self.goal.pose.orientation, self.planner.obj)
-        if self.goal.level != 4 or rotation_angle(rest, start.orientation) <= _REST_ALIGNED:
+        obj = self.planner.obj
+        rest = resting_orientation(self.goal.pose.orientation, obj)
+        if self.goal.level != 4:
+            return None
+        if obj.long_axis_cost:  # (the cost does not see a spin about the long axis)
+            off = math.acos(max(-1.0, min(1.0, float(quat_to_matrix(rest)[:, 1] @ start.rotation[:, 1]))))
+        else:
+            off = float(rotation_angle(rest, start.orientation))
+        if off <= _REST_ALIGNED:
             return None
         segments, tail = query(targets), None
         if segments is None:

@@ -87,6 +87,8 @@ class RoadmapOptions:
         regrasp_cost: cost of setting the object down and taking it up with another grasp [pose distance].
         connect: nearest nodes each query joins the start and each goal target to, per grasp.
         connect_radius: farthest such node [pose distance] (its edge is checked only when a path uses it).
+        connect_grasps: grasps each query joins the start and each goal target with at most (those with the
+            nearest nodes).
         shortcuts: shortcut attempts per segment of a path found (:func:`~rrc_opt.traj.rrt.shortcut`).
         seed: seed of the build's random draws.
     """
@@ -103,6 +105,7 @@ class RoadmapOptions:
     regrasp_cost: float = 0.5
     connect: int = 4
     connect_radius: float = 0.5
+    connect_grasps: int = 12
     shortcuts: int = 5
     seed: int = 0
 
@@ -117,6 +120,7 @@ class RoadmapOptions:
                      rest_ring=partial(number, high=0.15), regrasp_cost=positive,
                      connect=partial(integer, low=1, high=100), connect_radius=partial(number, strict=True, high=4.0),
                      shortcuts=partial(integer, low=0, high=MAX_SHORTCUTS),
+                     connect_grasps=partial(integer, low=1, high=1000),
                      seed=integer)
 
 
@@ -317,38 +321,24 @@ class Roadmap:
             w.append(np.broadcast_to(np.asarray(length, float), src.shape))
 
         start_q: dict[int, Array] = {}
-        for g in range(m):
-            nodes = self._by_grasp[g]
-            if not len(nodes):
-                continue
-            d = distances_to(self.positions[nodes], self.quaternions[nodes], start.position, start.orientation)
-            near = np.argsort(d)[: self.options.connect]
-            near = near[d[near] <= self.options.connect_radius]
-            straight = [(t, dg) for t, (p, q) in enumerate(targets)
-                        if (dg := distance(start.position, start.orientation, p, q)) <= self.options.connect_radius]
-            if not len(near) and not straight:
-                continue
+        straight = [(t, dg) for t, (p, q) in enumerate(targets)
+                    if (dg := distance(start.position, start.orientation, p, q)) <= self.options.connect_radius]
+        for g, near, d in self._nearest(start.position, start.orientation, bool(straight)):
             j = realise(g, start.position, start.orientation, q_start)
             if j is None:
                 continue
             start_q[g] = j
-            join(np.full(len(near), S), nodes[near], d[near])
+            join(np.full(len(near), S), near, d)
             for t, dg in straight:
                 join(S, n + 1 + g * len(targets) + t, dg)
         if not start_q:
             return None
         for t, (p, q) in enumerate(targets):
-            for g in range(m):
-                nodes = self._by_grasp[g]
-                if not len(nodes):
-                    continue
-                d = distances_to(self.positions[nodes], self.quaternions[nodes], p, q)
-                near = np.argsort(d)[: self.options.connect]
-                near = near[d[near] <= self.options.connect_radius]
-                if not len(near) or realise(g, p, q, self.joints[nodes[near[0]]]) is None:
+            for g, near, d in self._nearest(p, q):
+                if realise(g, p, q, self.joints[near[0]]) is None:
                     continue
                 gs = n + 1 + g * len(targets) + t
-                join(nodes[near], gs, d[near])
+                join(near, gs, d)
                 join(gs, T, 0.0)
         ra, rb = self.regrasps()
         join(ra, rb, self.options.regrasp_cost)
@@ -370,6 +360,24 @@ class Roadmap:
             a, b = failed
             alive &= ~((a == R) & (b == C))
         return None
+
+    def _nearest(self, p: Array, q: Array, keep_empty: bool = False) -> list[tuple[int, NDArray[np.int64], Array]]:
+        """The ``connect_grasps`` grasps with the nodes nearest (p, q), nearest first: for each, its index, its
+        ``connect`` nearest nodes within ``connect_radius`` (node indices) and their distances. With
+        ``keep_empty``, grasps with no node that near come too (with none), after the others."""
+        o = self.options
+        d = distances_to(self.positions, self.quaternions, p, q)
+        found = []
+        for g, nodes in enumerate(self._by_grasp):
+            if not len(nodes):
+                continue
+            dn = d[nodes]
+            near = np.argsort(dn)[: o.connect]
+            near = near[dn[near] <= o.connect_radius]
+            if len(near) or keep_empty:
+                found.append((float(dn[near[0]]) if len(near) else math.inf, g, nodes[near], dn[near]))
+        found.sort(key=lambda f: (f[0], f[1]))
+        return [(g, near, dn) for _, g, near, dn in found[: o.connect_grasps]]
 
     def _walk(self, chain: list[int], start: Pose, start_q: dict[int, Array], targets: Sequence[Target],
               grasps: Sequence[Grasp], checker: Callable[[int], PoseChecker]
