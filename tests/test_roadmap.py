@@ -79,11 +79,8 @@ def _verify_chain(robot, planner, plan, state, goal, options):
     raise AssertionError("unreachable")
 
 
-def test_roadmap_plans_pass_independent_verification(small, planner_with, robot):
-    """Goals at roadmap nodes that the graph reaches from a rest pose only through regrasps: the planner's
-    roadmap plan, part by part, passes the independent path verification, and ends at the goal."""
-    rm, planner = small, planner_with
-    options = PlanOptions(seed=0, mode="rrt_only", timing=None, regrasp="never")
+def _through_regrasps(rm, planner):
+    """The rest node from which the most lifted nodes are reached only through regrasps, and those nodes."""
     n = rm.n_nodes
     a, b = rm.regrasps()
     rows = np.r_[rm.edges[:, 0], rm.edges[:, 1], a]
@@ -96,6 +93,15 @@ def test_roadmap_plans_pass_independent_verification(small, planner_with, robot)
     best = int(np.argmax(far.sum(axis=1)))
     start_node, far = int(rested[best]), np.flatnonzero(far[best])
     assert len(far) >= 5
+    return start_node, far
+
+
+def test_roadmap_plans_pass_independent_verification(small, planner_with, robot):
+    """Goals at roadmap nodes that the graph reaches from a rest pose only through regrasps: the planner's
+    roadmap plan, part by part, passes the independent path verification, and ends at the goal."""
+    rm, planner = small, planner_with
+    options = PlanOptions(seed=0, mode="rrt_only", timing=None, regrasp="never")
+    start_node, far = _through_regrasps(rm, planner)
     start = Pose(rm.positions[start_node], rm.quaternions[start_node])
     state = State(robot.default_q, np.zeros(9), start, planner.obj)
     found, chained = 0, 0
@@ -228,3 +234,29 @@ def test_the_command_line_checks_a_roadmap_file(small, tmp_path, capsys):
     assert "other models or options" in capsys.readouterr().err
     assert main(["roadmap", "check", "--nodes", "-3"]) == 2
     assert "nodes" in capsys.readouterr().err
+
+
+def test_an_episode_with_the_roadmap_needs_one_and_leaves_the_planner_as_it_was(small, robot, monkeypatch, tmp_path):
+    from rrc_opt.control import EpisodeOptions, plan_and_execute
+    from rrc_opt.control import episode as episode_module
+    from rrc_opt.evaluation.problems import episode_problem
+    from rrc_opt.model.mujoco_scene import build_scene
+    from rrc_opt.planning import planner_for
+
+    state, goal = episode_problem("cube", 4, 0)
+    scene = build_scene("cube")
+    monkeypatch.setenv("RRC_OPT_CACHE", str(tmp_path))  # an empty cache
+    with pytest.raises(InvalidInputError, match="rrc-opt roadmap build --object cube"):
+        plan_and_execute(state, goal, options=EpisodeOptions(duration=1.0, roadmap=True), platform=scene)
+    assert planner_for("cube").roadmap is None
+    # With a roadmap (the small one), from a rest pose to a pose it reaches through regrasps only.
+    monkeypatch.setattr(episode_module, "roadmap_for", lambda planner, build: small)
+    start_node, far = _through_regrasps(small, planner_for("cube"))
+    start = Pose(small.positions[start_node], small.quaternions[start_node])
+    goal = Goal(Pose(small.positions[far[0]], small.quaternions[far[0]]), 4, goal.obj)
+    options = EpisodeOptions(duration=3.0, roadmap=True, align_tolerance=None, stop_at="grasped")
+    res = plan_and_execute(State(robot.default_q, np.zeros(9), start, goal.obj), goal, options=options,
+                           platform=scene)
+    assert planner_for("cube").roadmap is None  # the process-wide planner as it was
+    assert res.status == "ok" and res.plans[0].stats.roadmap_segments >= 1
+    assert any(e == "grasped" for _, e in res.events)

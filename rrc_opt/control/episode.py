@@ -94,7 +94,7 @@ from ..model.mujoco_scene import MujocoScene
 from ..model.observation import ObservedPlatform, observation_model
 from ..model.perturb import FaultyPlatform, apply_physics
 from ..model.platform import PLATFORMS, Platform, make_platform
-from ..planning import Plan, planner_for
+from ..planning import Plan, planner_for, roadmap_for
 from ..task import Goal, State
 from .options import EpisodeOptions
 from .runner import EpisodeOver, EpisodeRunner, orientation_correction
@@ -173,6 +173,14 @@ def _run(sim: Platform, state: State, goal: Goal, options: EpisodeOptions) -> tu
     planner = planner_for(goal.obj)
     if options.plan.mode != "rrt_only":
         planner.prepare(options.plan)  # the one-off CasADi builds stay off the simulated clock
+    roadmap = None
+    if options.roadmap:
+        roadmap = roadmap_for(planner, build=False)
+        if roadmap is None:
+            raise InvalidInputError(f"EpisodeOptions.roadmap needs the {goal.obj.name}'s roadmap in the cache: "
+                                    f"run `rrc-opt roadmap build --object {goal.obj.name}` first")
+    before = planner.roadmap
+    planner.use_roadmap(roadmap)
     runner = EpisodeRunner(sim, goal, options, planner)
     try:
         with contextlib.suppress(EpisodeOver):
@@ -184,6 +192,8 @@ def _run(sim: Platform, state: State, goal: Goal, options: EpisodeOptions) -> tu
         runner.log(f"loop error ({type(exc).__name__}); holding still to the end", final=True)
         runner.hold_still()
         return runner, f"loop_error: {type(exc).__name__}: {exc}"
+    finally:
+        planner.use_roadmap(before)
     return runner, "ok"
 
 

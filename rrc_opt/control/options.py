@@ -156,6 +156,10 @@ class EpisodeOptions:
             times the episode's remaining time exceeds this [cost s] (the cost of trying again: about the
             cost an episode integrates until it first reaches its goal); None: held to the end.
         stall_time: see ``retry_cost`` [s].
+        roadmap: plan with the object's cached roadmap (:func:`~rrc_opt.planning.roadmap_for`, built by
+            ``rrc-opt roadmap build``; an episode without one raises): at level 4 from a start not resting in
+            the orientation nearest the goal's, a chain of grasps with set-downs instead of the align steps'
+            separate plans (set ``align_tolerance`` to None for those not to come first).
         home_between_steps: after a move-to-centre, align or set-down step the fingers go home before the
             next approach (False, the default: they stay where they backed off to, above the object, and the
             next approach starts from there; the release then takes about 0.45 s instead of 0.65 s).
@@ -210,6 +214,7 @@ class EpisodeOptions:
     retry_cost: float | None = 5.0
     stall_time: float = 3.0
     stop_at: str | None = None
+    roadmap: bool = False
 
     def goes_direct(self, obj: str) -> bool:
         """Whether plans for the object named ``obj`` go straight to the goal first (``direct_first``)."""
@@ -239,7 +244,7 @@ class EpisodeOptions:
             firmer_levels=_levels,
             tip_rotation_gain=fraction, max_plans=partial(integer, low=1), max_preliminary=integer,
             count_planning_time=flag, home_between_steps=flag, plan_during_release=flag,
-            approach_while_planning=flag, retry_cost=partial(optional_number, strict=True),
+            approach_while_planning=flag, roadmap=flag, retry_cost=partial(optional_number, strict=True),
             stall_time=positive,
             direct_first=_object_switch, timed_moves=_object_switch,
             platform=partial(choice, choices=PLATFORMS), observation=_observation,
