@@ -1,6 +1,7 @@
 """The roadmap over object poses: built, saved, loaded and used; its paths verified independently; stale and
 corrupt files refused and rebuilt."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -193,6 +194,10 @@ def test_roadmap_for_rebuilds_a_refused_file_and_never_uses_it(small, cube_plann
     assert path.exists() and built.n_grasps == 6
     again = roadmap_for(cube_planner, path, options)  # a sound file is loaded, not built again
     np.testing.assert_array_equal(again.joints, built.joints)
+    # ... also with other query options, which it then takes.
+    queried = roadmap_for(cube_planner, path, dataclasses.replace(options, connect=2, shortcuts=0), build=False)
+    assert queried is not None and queried.options.connect == 2 and queried.options.shortcuts == 0
+    np.testing.assert_array_equal(queried.joints, built.joints)
     if how == "stale":  # a roadmap of other options under this file's name
         small.save(path)
     else:

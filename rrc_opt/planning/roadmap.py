@@ -59,7 +59,7 @@ from ..workspace import in_workspace
 from .targets import Target
 
 __all__ = ["Roadmap", "RoadmapOptions", "Segment", "build_roadmap", "roadmap_for", "default_roadmap_path",
-           "ROADMAP_VERSION"]
+           "ROADMAP_VERSION", "BUILD_FIELDS"]
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
@@ -85,6 +85,7 @@ class RoadmapOptions:
         rest_yaws: turns about the vertical of the rest poses (evenly spaced over a full turn).
         rest_ring: radius [m] of the ring of four rest positions around the centre (0: the centre alone).
         regrasp_cost: cost of setting the object down and taking it up with another grasp [pose distance].
+            This and the options below are those of the queries (:data:`BUILD_FIELDS` those of the build).
         connect: nearest nodes each query joins the start and each goal target to, per grasp.
         connect_radius: farthest such node [pose distance] (its edge is checked only when a path uses it).
         connect_grasps: grasps each query joins the start and each goal target with at most (those with the
@@ -124,6 +125,12 @@ class RoadmapOptions:
                      seed=integer)
 
 
+BUILD_FIELDS = ("grasps_per_rest", "nodes", "attempts", "step_position", "step_rotation", "neighbours", "max_edge",
+                "rest_yaws", "rest_ring", "seed")
+"""The :class:`RoadmapOptions` a roadmap is built with (its fingerprint covers them); the others are options of
+its queries."""
+
+
 @dataclass
 class Segment:
     """One grasp's part of a roadmap path: the grasp (its ``q`` the joints at the segment's start), its index
@@ -160,14 +167,16 @@ def _rest_poses(obj: ObjectSpec, options: RoadmapOptions) -> tuple[Array, Array]
 def fingerprint(robot: TriFinger, obj: ObjectSpec, grasp: GraspOptions, rrt: RRTOptions,
                 options: RoadmapOptions) -> str:
     """A digest of everything a roadmap depends on (see the module docstring): the robot's URDF and joint
-    limits, the object, the grasp options, the pose checks' step bounds and the build options. (A roadmap
-    is safe with changed code too: every edge of a path is checked again when it is used.)"""
+    limits, the object, the grasp options, the pose checks' step bounds and the build options
+    (:data:`BUILD_FIELDS`; the query options may differ). (A roadmap is safe with changed code too: every
+    edge of a path is checked again when it is used.)"""
     h = hashlib.sha256(urdf_path().read_bytes())
     for a in (robot.lower, robot.upper, robot.default_q):
         h.update(np.asarray(a, float).tobytes())
     text = json.dumps({"version": ROADMAP_VERSION, "robot": h.hexdigest(), "object": repr(obj),
                        "grasp": repr(grasp), "max_joint_step": rrt.max_joint_step,
-                       "edge_resolution": rrt.edge_resolution, "options": asdict(options)}, sort_keys=True)
+                       "edge_resolution": rrt.edge_resolution,
+                       "options": {k: v for k, v in asdict(options).items() if k in BUILD_FIELDS}}, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()
 
 
@@ -553,7 +562,9 @@ def roadmap_for(planner: object, path: str | os.PathLike[str] | None = None, opt
     file = default_roadmap_path(planner.obj.name) if path is None else Path(path)
     fp = fingerprint(planner.robot, planner.obj, GraspOptions(), RRTOptions(), o)
     try:
-        return Roadmap.load(file, fp)
+        rm = Roadmap.load(file, fp)
+        rm.options = o  # (the build options are the file's; the query options the caller's)
+        return rm
     except RoadmapError as e:
         if not build:
             logger.warning("%s; planning without a roadmap", e)
