@@ -328,3 +328,26 @@ def test_start_touching_the_wall_is_moved_in_by_a_little(robot, planner, beyond,
     c = first.transform(obj.corners)
     assert np.hypot(c[:, 0], c[:, 1]).max() <= ARENA_RADIUS + 1e-9
     assert np.linalg.norm(first.position - start.position) <= 1.5 * beyond
+
+
+def test_a_standing_cuboid_is_planned_to_lie_at_a_goal_lower_than_its_centre():
+    """Levels 1-3 keep the start orientation, except where the object would reach below the floor at the
+    goal: a cuboid standing on an end (centre 4 cm up) and a goal on the floor (1 cm) get the resting
+    orientation nearest the start's, lying on a long face."""
+    from rrc_opt.planning.targets import goal_targets
+    from rrc_opt.workspace import in_workspace
+
+    standing = Pose([0.0, 0.0, 0.04], Rotation.from_euler("xz", [np.pi / 2, 0.4]).as_quat())
+    assert abs(standing.rotation[2, 1]) > 1 - 1e-9  # the long axis vertical
+    for level, z in ((1, CUBOID.min_height), (3, 0.03), (3, 0.07)):
+        goal = Goal(Pose([0.03, -0.02, z]), level, CUBOID)
+        (p, q), = goal_targets(goal, standing)
+        np.testing.assert_array_equal(p, goal.pose.position)
+        R = Rotation.from_quat(q).as_matrix()
+        assert in_workspace(CUBOID.corners, p, R)
+        if z - CUBOID.half_size[1] < 0:  # lying: the long axis horizontal, the nearest such orientation
+            assert abs(R[2, 1]) < 1e-9
+            assert se3.rotation_angle(q, standing.orientation) == pytest.approx(np.pi / 2, abs=1e-9)
+        else:  # standing fits: kept
+            assert se3.rotation_angle(q, standing.orientation) < 1e-12
+

@@ -27,6 +27,7 @@ from ..geometry import (
 from ..model.objects import ObjectSpec
 from ..task import Goal
 from ..workspace import ARENA_RADIUS, MAX_HEIGHT, in_workspace
+from .alignment import resting_orientation
 
 __all__ = ["Target", "goal_targets", "pose_sampler", "SPIN_STEP"]
 
@@ -42,11 +43,17 @@ _Y_AXIS = np.array([0.0, 1.0, 0.0])
 def goal_targets(goal: Goal, start: Pose) -> list[Target]:
     """Goal targets, the preferred one first.
 
-    Levels 1-3: the goal position at the start orientation. Level 4: the goal pose; for the cuboid, whose
+    Levels 1-3: the goal position at the start orientation, or where the object would reach below the floor
+    there (a cuboid standing on an end, a goal lower than its centre), at the resting orientation nearest the
+    start's (:func:`~rrc_opt.planning.alignment.resting_orientation`). Level 4: the goal pose; for the cuboid, whose
     rotation about its long (y) axis is free, the goal turned about that axis in steps of :data:`SPIN_STEP`,
     nearest the start first (those that keep the object in the workspace; the nearest when none does)."""
     if goal.level != 4:
-        return [(goal.pose.position.copy(), start.orientation.copy())]
+        p, q = goal.pose.position, start.orientation
+        if not in_workspace(goal.obj.corners, p, quat_to_matrix(q)):
+            # (e.g. a cuboid standing on an end, and a goal lower than its centre): lying down there.
+            q = resting_orientation(q, goal.obj)
+        return [(p.copy(), q.copy())]
     if not goal.obj.long_axis_cost:
         return [(goal.pose.position.copy(), goal.pose.orientation.copy())]
     # The spin about the long axis nearest the start, then the others in steps, nearest first.
