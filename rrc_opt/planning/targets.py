@@ -1,7 +1,8 @@
 """Goal targets of the planning loop and the random poses its RRT explores.
 
-Goal orientation: levels 1-3 ignore it; the object keeps its start orientation and the search runs over
-positions only. Level 4 plans to the goal orientation; for the cuboid, whose rotation about the long axis
+Goal orientation: levels 1-3 ignore it; the object keeps its start orientation (or, where that would put it
+below the floor at the goal, takes the resting orientation nearest it) and the search runs over positions
+only. Level 4 plans to the goal orientation; for the cuboid, whose rotation about the long axis
 is free, to the goal orientation turned about its long axis in steps of :data:`SPIN_STEP`: each grasp to a
 turn it holds the object at, the turn nearest the start first.
 """
