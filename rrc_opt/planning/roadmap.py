@@ -405,10 +405,13 @@ class Roadmap:
         for node in chain:
             if node == goal_state:
                 tp, tq = targets[t_goal]
-            elif int(self.grasp[node]) != g:  # a regrasp at a rest pose
+            elif int(self.grasp[node]) != g:  # a regrasp at a rest pose: the new grasp held there, checked
                 segments.append(self._segment(grasps[g], g, P, Q, J, -1))
                 g = int(self.grasp[node])
-                p, q, j = self.positions[node], self.quaternions[node], self.joints[node]
+                p, q = self.positions[node], self.quaternions[node]
+                j = checker(g).pose(p, q, self.joints[node])
+                if j is None:
+                    return (prev, node), None
                 P, Q, J = [p[None]], [q[None]], [j[None]]
                 prev = node
                 continue
