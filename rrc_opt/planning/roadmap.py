@@ -47,6 +47,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from .._checks import as_rng, check_fields, integer, number
+from ..clock import WorkClock
 from ..errors import InvalidInputError, RoadmapError
 from ..geometry import Pose, distance, distances_to, quat_exp, quat_multiply, quat_to_matrix, yaw_quat
 from ..grasp.grasp import Grasp, pinch_turn_check
@@ -472,7 +473,8 @@ def build_roadmap(planner: object, options: RoadmapOptions | None = None, grasp_
     for c in centre:
         pose = Pose(rest_P[c], rest_Q[c])
         taken = 0
-        for grasp in sampler.sample(pose, robot.default_q, rng=rng, budget=2.0):
+        # (on the work clock: the same grasps on any machine, whatever its load)
+        for grasp in sampler.sample(pose, robot.default_q, rng=rng, budget=2.0, clock=WorkClock()):
             if taken >= o.grasps_per_rest:
                 break
             if any(np.allclose(grasp.points, h.points, atol=0.01) and np.array_equal(grasp.active, h.active)
