@@ -338,11 +338,10 @@ class _Run:
             stats.time_rrt += time.perf_counter() - tr
             return found
 
-        start = self.start
-        obj = self.planner.obj
-        rest = resting_orientation(self.goal.pose.orientation, obj)
         if self.goal.level != 4:
             return None
+        start, obj = self.start, self.planner.obj
+        rest = resting_orientation(self.goal.pose.orientation, obj)
         if obj.long_axis_cost:  # (the cost does not see a spin about the long axis)
             off = math.acos(max(-1.0, min(1.0, float(quat_to_matrix(rest)[:, 1] @ start.rotation[:, 1]))))
         else:
@@ -351,14 +350,14 @@ class _Run:
             return None
         segments, tail = query(targets), None
         if segments is None:
-            via = Pose([start.position[0], start.position[1], resting_faces(self.planner.obj)[1]], rest)
+            via = Pose([start.position[0], start.position[1], resting_faces(obj)[1]], rest)
             segments = query([(via.position, via.orientation)])
             if segments is not None:
                 # The rest of the budget: from an aligned start the loop's own search is the better one.
                 sub = dataclasses.replace(o, roadmap=False, regrasp="never", seed=o.seed + 1,
                                           budget=max(self.left() - self.setup, 1e-3))
-                tail = self.planner.plan(State(self.state.q, np.zeros(9), via, self.planner.obj), self.goal,
-                                         options=sub, clock=self.clock)
+                tail = self.planner.plan(State(self.state.q, np.zeros(9), via, obj), self.goal, options=sub,
+                                         clock=self.clock)
                 if not tail.found or tail.follow_up is not None or tail.tolerance >= o.tolerance_max:
                     segments = None
         stats.checks += sum(c.checks for c in checkers.values())
