@@ -208,19 +208,16 @@ def _render(args: argparse.Namespace) -> int:
 
 def _roadmap(args: argparse.Namespace) -> int:
     from .errors import RoadmapError
-    from .planning import Planner, Roadmap, RoadmapOptions, build_roadmap
-    from .planning.roadmap import default_roadmap_path, fingerprint
+    from .planning import Planner, RoadmapOptions, build_roadmap
+    from .planning.roadmap import default_roadmap_path, load_cached
 
     planner = Planner(args.object)
     path = args.out or default_roadmap_path(planner.obj.name)
     options = RoadmapOptions(**({} if args.nodes is None else {"nodes": args.nodes}),
                              **({} if args.grasps_per_rest is None else {"grasps_per_rest": args.grasps_per_rest}))
     if args.action == "check":
-        from .grasp.sampler import GraspOptions
-        from .traj.rrt import RRTOptions
-
         try:
-            rm = Roadmap.load(path, fingerprint(planner.robot, planner.obj, GraspOptions(), RRTOptions(), options))
+            rm = load_cached(planner, path, options)
         except RoadmapError as exc:
             print(f"rrc-opt: {exc}", file=sys.stderr)
             return 1

@@ -54,24 +54,20 @@ def sample_start_anywhere(obj: ObjectSpec | str, rng: np.random.Generator | int 
     theta = gen.uniform(0.0, 2.0 * math.pi)
     direction = np.array([math.cos(theta), math.sin(theta)])
 
-    def outer(r: float) -> float:  # the outermost corner's distance from the centre with the centre at r
-        return float(np.max(np.linalg.norm(xy + r * direction, axis=1)))
-
-    # The largest r at which the object fits (bisection on the outermost corner: it grows with r).
-    lo, hi = 0.0, ARENA_RADIUS
-    for _ in range(50):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if outer(mid) <= ARENA_RADIUS else (lo, mid)
-    r_fit = lo
-    if not 1 / 3 <= u < 2 / 3:  # not against the wall: uniform over the disc
-        r = r_fit * math.sqrt(gen.random())
-    else:  # the outermost corner within NEAR_WALL of the wall
-        gap = gen.uniform(0.0, NEAR_WALL)
-        lo, hi = 0.0, r_fit
+    def farthest(reach: float, hi: float = ARENA_RADIUS) -> float:
+        """The largest distance (up to ``hi``) of the centre from the arena's along ``direction`` at which the
+        outermost corner lies within ``reach`` of it (bisection: the corner's distance grows with the centre's)."""
+        lo = 0.0
         for _ in range(50):
             mid = 0.5 * (lo + hi)
-            lo, hi = (mid, hi) if outer(mid) <= ARENA_RADIUS - gap else (lo, mid)
-        r = lo
+            lo, hi = (mid, hi) if np.max(np.linalg.norm(xy + mid * direction, axis=1)) <= reach else (lo, mid)
+        return lo
+
+    r_fit = farthest(ARENA_RADIUS)  # where the object just fits
+    if not 1 / 3 <= u < 2 / 3:  # not against the wall: uniform over the disc it fits in
+        r = r_fit * math.sqrt(gen.random())
+    else:  # the outermost corner within NEAR_WALL of the wall
+        r = farthest(ARENA_RADIUS - gen.uniform(0.0, NEAR_WALL), r_fit)
     return Pose(np.array([r * direction[0], r * direction[1], height]), rot.as_quat())
 
 

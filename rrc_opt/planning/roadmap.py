@@ -40,6 +40,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from functools import partial
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -59,8 +60,11 @@ from ..traj.rrt import MAX_SHORTCUTS, PoseChecker, RRTOptions
 from ..workspace import in_workspace
 from .targets import Target
 
+if TYPE_CHECKING:
+    from .loop import Planner
+
 __all__ = ["Roadmap", "RoadmapOptions", "Segment", "build_roadmap", "roadmap_for", "default_roadmap_path",
-           "ROADMAP_VERSION", "BUILD_FIELDS"]
+           "ROADMAP_VERSION", "BUILD_FIELDS", "load_cached"]
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
@@ -445,10 +449,7 @@ def build_roadmap(planner: object, options: RoadmapOptions | None = None, grasp_
             (``max_joint_step``, ``edge_resolution``).
         progress: called as ``progress(grasps done, grasps)``.
     """
-    from .loop import Planner  # (the loop imports this module)
-
-    if not isinstance(planner, Planner):
-        raise InvalidInputError(f"planner must be a Planner, got {type(planner).__name__}")
+    planner = _planner(planner)
     o = RoadmapOptions() if options is None else options
     go = GraspOptions() if grasp_options is None else grasp_options
     ro = RRTOptions() if rrt is None else rrt
@@ -555,28 +556,49 @@ def default_roadmap_path(obj: str) -> Path:
     return root / f"roadmap-{obj}-v{ROADMAP_VERSION}.npz"
 
 
+def _file(planner: Planner, path: str | os.PathLike[str] | None) -> Path:
+    return default_roadmap_path(planner.obj.name) if path is None else Path(path)
+
+
+def _planner(value: object) -> Planner:
+    """``value``, checked to be a :class:`~rrc_opt.planning.Planner`."""
+    from .loop import Planner  # (the loop imports this module)
+
+    if not isinstance(value, Planner):
+        raise InvalidInputError(f"planner must be a Planner, got {type(value).__name__}")
+    return value
+
+
+def load_cached(planner: object, path: str | os.PathLike[str] | None = None,
+                options: RoadmapOptions | None = None) -> Roadmap:
+    """The roadmap file of ``planner``'s object (default: :func:`default_roadmap_path`) built with ``options``
+    (default options; the query options of ``options`` are applied to it).
+
+    Raises:
+        RoadmapError: there is none there, or it is refused (:meth:`Roadmap.load`).
+    """
+    p = _planner(planner)
+    o = RoadmapOptions() if options is None else options
+    rm = Roadmap.load(_file(p, path), fingerprint(p.robot, p.obj, GraspOptions(), RRTOptions(), o))
+    rm.options = o  # (the build options are the file's; the query options the caller's)
+    return rm
+
+
 def roadmap_for(planner: object, path: str | os.PathLike[str] | None = None, options: RoadmapOptions | None = None,
                 build: bool = True, progress: Callable[[int, int], None] | None = None) -> Roadmap | None:
-    """The cached roadmap of ``planner``'s object and options, built and saved when there is none or the file is
-    refused (:meth:`Roadmap.load`; the reason logged as a warning); None when there is none and not ``build``."""
-    from .loop import Planner
-
-    if not isinstance(planner, Planner):
-        raise InvalidInputError(f"planner must be a Planner, got {type(planner).__name__}")
-    o = RoadmapOptions() if options is None else options
-    file = default_roadmap_path(planner.obj.name) if path is None else Path(path)
-    fp = fingerprint(planner.robot, planner.obj, GraspOptions(), RRTOptions(), o)
+    """The cached roadmap of ``planner``'s object and options (:func:`load_cached`), built and saved when there
+    is none or the file is refused (the reason logged as a warning); None when there is none and not ``build``."""
+    p = _planner(planner)
+    file = _file(p, path)
     try:
-        rm = Roadmap.load(file, fp)
-        rm.options = o  # (the build options are the file's; the query options the caller's)
-        return rm
+        return load_cached(p, file, options)
     except RoadmapError as e:
         if not build:
             logger.warning("%s; planning without a roadmap", e)
             return None
         if file.exists():
             logger.warning("%s; building it again", e)
-    rm = build_roadmap(planner, o, progress=progress)
+    rm = build_roadmap(p, options, progress=progress)
     rm.save(file)
     logger.info("roadmap saved to %s: %r", file, rm)
     return rm
