@@ -44,7 +44,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.sparse import coo_matrix
+from scipy.sparse import coo_matrix, csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from .._checks import as_rng, check_fields, integer, number
@@ -207,6 +207,21 @@ class Roadmap:
         self.edges, self.lengths = edges, lengths
         self._by_grasp = [np.flatnonzero(grasp == g) for g in range(len(points))]
         self._regrasps: tuple[NDArray[np.int64], NDArray[np.int64]] | None = None
+        self._graph: csr_matrix | None = None
+        self._graph_cost = math.nan
+
+    def graph(self) -> csr_matrix:
+        """The roadmap as a directed graph over its nodes (n, n): each edge both ways (its length) and each
+        regrasp (``regrasp_cost``), all weights 1e-12 more (a stored zero would be no edge); built once."""
+        if self._graph is None or self._graph_cost != self.options.regrasp_cost:
+            ra, rb = self.regrasps()
+            e = self.edges
+            R, C = np.concatenate([e[:, 0], e[:, 1], ra]), np.concatenate([e[:, 1], e[:, 0], rb])
+            W = np.concatenate([self.lengths, self.lengths, np.full(len(ra), self.options.regrasp_cost)])
+            n = self.n_nodes
+            self._graph = coo_matrix((W + 1e-12, (R, C)), shape=(n, n)).tocsr()
+            self._graph_cost = self.options.regrasp_cost
+        return self._graph
 
     def regrasps(self) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
         """Node pairs (a, b) of two grasps at one rest pose: where the object may change grasps."""
@@ -323,9 +338,10 @@ class Roadmap:
         """
         n, m = self.n_nodes, self.n_grasps
         S, T = n, n + 1 + m * len(targets)  # the start, goal states (grasp g at target t: n + 1 + g * k + t), sink
-        rows: list[NDArray[np.int64]] = [self.edges[:, 0], self.edges[:, 1]]
-        cols: list[NDArray[np.int64]] = [self.edges[:, 1], self.edges[:, 0]]
-        w: list[Array] = [self.lengths, self.lengths]
+        # The connections of this query (the roadmap's own edges and regrasps: :meth:`graph`).
+        rows: list[NDArray[np.int64]] = []
+        cols: list[NDArray[np.int64]] = []
+        w: list[Array] = []
 
         def join(a: ArrayLike, b: ArrayLike, length: ArrayLike) -> None:
             """Graph edges a -> b (node indices, arrays of one length or scalars) of the given lengths."""
@@ -354,13 +370,14 @@ class Roadmap:
                 gs = n + 1 + g * len(targets) + t
                 join(near, gs, d)
                 join(gs, T, 0.0)
-        ra, rb = self.regrasps()
-        join(ra, rb, self.options.regrasp_cost)
         R, C, W = np.concatenate(rows).astype(int), np.concatenate(cols).astype(int), np.concatenate(w).astype(float)
         alive = np.ones(len(R), bool)
         size = T + 1
+        own = self.graph()  # (its rows padded to this query's size; its weights copied, to cut failed edges)
+        base = csr_matrix((own.data.copy(), own.indices, np.r_[own.indptr, np.full(size - n, own.indptr[-1])]),
+                          shape=(size, size))
         for _ in range(max_rounds):
-            graph = coo_matrix((W[alive] + 1e-12, (R[alive], C[alive])), shape=(size, size)).tocsr()
+            graph = base + coo_matrix((W[alive] + 1e-12, (R[alive], C[alive])), shape=(size, size)).tocsr()
             dist, pred = dijkstra(graph, indices=S, return_predecessors=True)
             if not math.isfinite(dist[T]):
                 return None
@@ -372,7 +389,11 @@ class Roadmap:
             if segments is not None:
                 return segments
             a, b = failed
-            alive &= ~((a == R) & (b == C))
+            if a < n and b < n:  # an edge or a regrasp of the roadmap
+                k = base.indptr[a] + np.flatnonzero(base.indices[base.indptr[a] : base.indptr[a + 1]] == b)
+                base.data[k] = np.inf
+            else:
+                alive &= ~((a == R) & (b == C))
         return None
 
     def _nearest(self, p: Array, q: Array, keep_empty: bool = False) -> list[tuple[int, NDArray[np.int64], Array]]:
