@@ -250,6 +250,28 @@ def test_free_moves_are_timed_within_the_limits(robot, scene, cube_planner):
     assert timed.duration < 0.4  # faster than the fixed move here
 
 
+def test_a_free_move_through_a_repeated_via_point_is_timed_leg_by_leg(robot, scene, cube_planner, monkeypatch):
+    """A via point that repeats the one before (an IK solution unchanged to rounding) is no leg of its own: a
+    move timed leg by leg (as where one spline would swing out into the wall) goes through the others, and
+    the joints end at the last (cube level 3 #0: such a leg was timed alone and raised)."""
+    from rrc_opt.control.runner import EpisodeRunner
+    from rrc_opt.task import Goal
+
+    goal = Goal(Pose([0.0, 0.0, 0.05]), 2, CUBE)
+    q0 = robot.default_q
+    q1 = q0 + np.r_[0.2, -0.1, 0.2, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    q2 = q1 + np.r_[0.0, 0.0, 0.0, 0.2, 0.1, -0.1, 0.0, 0.0, 0.0]
+    scene.reset(q0)
+    runner = EpisodeRunner(scene, goal, EpisodeOptions(), cube_planner)
+    monkeypatch.setattr(runner, "swings_out", lambda Q, Sq: True)
+    path = runner.free_path([q0, q1, q1 + 1e-9, q2], 0.4)
+    assert path.samples is not None
+    legs = [runner.timed(np.stack(leg), runner.o.motion_timing)[0] for leg in ((q0, q1), (q1, q2))]
+    assert len(path.samples[0]) == len(legs[0]) + len(legs[1]) - 1  # two legs, from rest to rest
+    np.testing.assert_allclose(path.samples[0][-1], q2, atol=1e-9)
+    assert len(runner.free_path([q0, q0 + 1e-9], 0.4).samples[0]) == 0  # no move at all
+
+
 @pytest.mark.parametrize("obj, level, index", [("cube", 4, 0), ("cuboid", 2, 5)])
 def test_the_approach_reaches_the_contacts_without_moving_the_object(robot, obj, level, index):
     """No finger sweeps through the object on its way to a grasp (cube level 4 #0: the fingers cross the arena

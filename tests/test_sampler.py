@@ -197,6 +197,28 @@ def test_defer_heavy_yields_the_rejected_grasps_last(robot):
     assert [g.score for g in deferred[len(kept):]] == sorted(g.score for g in heavy)
 
 
+def test_grasps_that_no_forces_hold_are_never_yielded(robot):
+    """A pinch whose contact line lies inside the friction cones (:func:`pinch_holds`) but outside their
+    inscribed pyramids has no holding forces in the distributor's problem, so the controller would apply
+    none: even with ``defer_heavy`` such grasps are not yielded. Cube level 3 #0's start yields some without
+    the cap; every grasp yielded with the defaults, there and on seeded starts, holds (independent LP)."""
+    from rrc_opt.evaluation.problems import episode_problem
+
+    state, _ = episode_problem("cube", 3, 0)
+    rng = np.random.default_rng(5)
+    poses = [state.object_pose] + poses_for(CUBE, rng, 6)
+    free = GraspSampler(robot, CUBE, GraspOptions(max_hold_force=None))
+    default = GraspSampler(robot, CUBE, GraspOptions(), collision=free.collision)
+    assert default.options.defer_heavy
+    unholdable = [g for g in free.sample(poses[0], robot.default_q, 0, budget=2.0)
+                  if np.isinf(least_norm_peak(g, poses[0]))]
+    assert unholdable and all(g.n_active == 2 for g in unholdable)
+    for i, pose in enumerate(poses):
+        grasps = list(itertools.islice(default.sample(pose, robot.default_q, i, budget=2.0), 40))
+        assert grasps
+        assert all(np.isfinite(least_norm_peak(g, pose)) for g in grasps)
+
+
 def test_scores_ordered_within_heuristic_batch(robot, sampler):
     pose = Pose([0.0, 0.0, sampler.obj.min_height])
     grasps = list(sampler.sample(pose, robot.default_q, 0, budget=1.0))

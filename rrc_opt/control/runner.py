@@ -295,7 +295,9 @@ class EpisodeRunner:
         timing = self.o.free_motion(self.sim.obj.name)
         if timing is not None:
             Q = np.stack(qs)
-            if float(np.max(np.abs(Q - Q[0]))) <= DUPLICATE_TOLERANCE:
+            # A via point that repeats the one before (within the timing's tolerance) is no leg of its own.
+            Q = Q[np.concatenate([[True], np.linalg.norm(np.diff(Q, axis=0), axis=1) > DUPLICATE_TOLERANCE])]
+            if len(Q) < 2:
                 return _FreePath(qs[:1], duration, (Q[:0], Q[:0], Q[:0]), self.dt)
             samples = self.timed(Q, timing)
             if samples is not None and len(Q) > 2 and self.swings_out(Q, samples[0]):

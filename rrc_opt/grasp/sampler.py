@@ -101,7 +101,10 @@ class GraspOptions:
             tried last instead (no cell worse, +0.15k at the cube's level 3 and +0.33k at the cuboid's
             level 2; see README).
         defer_heavy: grasps over ``max_hold_force`` are not rejected but yielded after the batch's others
-            (a fallback where no lighter grasp leads to the goal; False: rejected).
+            (a fallback where no lighter grasp leads to the goal; False: rejected). A grasp that no forces in
+            the pyramids hold at all is rejected either way: the controller, which solves the same problem,
+            would find no forces either and let the object drop (a pinch whose line lies inside the friction
+            cones but outside their inscribed pyramids, :func:`pinch_holds`).
         hold_normal_force: least normal force [N] of that test and of ``max_hold_torque``'s.
         max_hold_torque: reject grasps whose joint torques, holding the object still against gravity at
             the start pose and at the goal pose (gravity on the fingers plus the least-norm holding forces,
@@ -558,8 +561,9 @@ class GraspSampler:
             if cap is not None:
                 at_poses = [at for at in (pose, goal_pose) if at is not None]
                 clock.charge("hold_force", len(at_poses))
-                if any(self.hold_force(grasp, at) > cap for at in at_poses):
-                    if opts.defer_heavy:
+                force = max(self.hold_force(grasp, at) for at in at_poses)
+                if force > cap:
+                    if opts.defer_heavy and math.isfinite(force):  # no forces at all: the controller's none
                         heavy.append(grasp)
                     continue
             yield grasp
