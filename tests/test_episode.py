@@ -36,6 +36,40 @@ def test_orientation_correction_turns_the_object_onto_the_goal():
                 np.testing.assert_allclose(turned.as_matrix(), goal.pose.rotation, atol=1e-9)
 
 
+def test_tilt_correction_turns_the_object_level_and_keeps_its_turn_about_the_vertical():
+    """The turn brings the object axis nearest the vertical exactly onto it, about a horizontal axis (so no
+    turn about the vertical), by the angle between them; a level pose needs none."""
+    from rrc_opt.control.runner import tilt_correction
+
+    rng = np.random.default_rng(11)
+    for _ in range(50):
+        pose = Pose([0.0, 0.0, 0.05], Rotation.random(random_state=rng).as_quat())
+        rotvec = tilt_correction(pose)
+        assert rotvec[2] == 0.0
+        turned = (Rotation.from_rotvec(rotvec) * Rotation.from_quat(pose.orientation)).as_matrix()
+        assert np.max(np.abs(turned[2])) == pytest.approx(1.0, abs=1e-12)  # an axis vertical: level
+        k = int(np.argmax(np.abs(pose.rotation[2])))
+        assert np.linalg.norm(rotvec) == pytest.approx(np.arccos(abs(pose.rotation[2, k])), abs=1e-12)
+        assert np.linalg.norm(rotvec) <= np.arccos(1 / np.sqrt(3)) + 1e-12  # never past the nearest axis
+    yaw = Rotation.from_euler("xz", [np.pi / 2, 0.7])  # on a side face, turned about the vertical
+    assert np.linalg.norm(tilt_correction(Pose([0.0, 0.0, 0.05], yaw.as_quat()))) < 1e-12
+
+
+def test_a_cube_carried_tilted_is_levelled_before_it_is_set_down():
+    """Cube level 1 #2: the cube turns by about 19 degrees in the grasp on the way to the goal. Lowered so, it
+    lands on an edge and falls flat 8 mm from the goal; levelled first (``place_level``), it ends within 1 mm."""
+    from rrc_opt.evaluation.problems import episode_problem
+
+    state, goal = episode_problem("cube", 1, 2)
+    opts = EpisodeOptions(duration=4.0, plan=PlanOptions(seed=2))
+    errors = {}
+    for level in (True, False):
+        res = plan_and_execute(state, goal, options=dataclasses.replace(opts, place_level=level))
+        assert "placed at the goal; waiting" in [e for _, e in res.events]
+        errors[level] = float(np.linalg.norm(res.final_pose.position - goal.pose.position))
+    assert errors[True] < 1e-3 < 5e-3 < errors[False], errors
+
+
 def test_episode_options_are_checked():
     for bad in (dict(duration=0.0), dict(drop_distance=-1.0), dict(tip_gain=1.5), dict(max_plans=0),
                 dict(centre_radius=-0.1), dict(plan="fast"), dict(max_preliminary=1.5),
@@ -272,8 +306,9 @@ def test_a_free_move_through_a_repeated_via_point_is_timed_leg_by_leg(robot, sce
     assert len(runner.free_path([q0, q0 + 1e-9], 0.4).samples[0]) == 0  # no move at all
 
 
-@pytest.mark.parametrize("obj, level, index", [("cube", 4, 0), ("cuboid", 2, 5)])
-def test_the_approach_reaches_the_contacts_without_moving_the_object(robot, obj, level, index):
+@pytest.mark.parametrize("in_one", [False, True])
+@pytest.mark.parametrize("obj, level, index", [("cube", 4, 0), ("cuboid", 2, 5), ("cube", 2, 3)])
+def test_the_approach_reaches_the_contacts_without_moving_the_object(robot, obj, level, index, in_one):
     """No finger sweeps through the object on its way to a grasp (cube level 4 #0: the fingers cross the arena
     to a cube far from the centre; a straight move in joint space pushed it 21 mm into the wall), and no tip
     is held back by the floor on its way in to a contact lower than its sphere's radius (cuboid level 2 #5:
@@ -283,7 +318,8 @@ def test_the_approach_reaches_the_contacts_without_moving_the_object(robot, obj,
 
     state, goal = episode_problem(obj, level, index)
     scene = build_scene(obj)
-    res = plan_and_execute(state, goal, options=EpisodeOptions(duration=10.0, stop_at="grasped"), platform=scene)
+    options = EpisodeOptions(duration=10.0, stop_at="grasped", approach_in_one=in_one)
+    res = plan_and_execute(state, goal, options=options, platform=scene)
     assert "grasped" in [e for _, e in res.events]
     plan = res.plans[-1]
     assert plan.grasp is not None
@@ -292,6 +328,19 @@ def test_the_approach_reaches_the_contacts_without_moving_the_object(robot, obj,
     tips = robot.fingertip_positions(scene.joint_positions())
     err = np.linalg.norm(tips - plan.grasp.tip_targets(start), axis=1)[plan.grasp.active]
     assert err.max() < 0.004, err
+
+
+def test_an_approach_in_one_move_is_quicker():
+    """Through the pre-grasp points in to the contacts without stopping there (``approach_in_one``), cube level
+    2 #3 is grasped sooner than with a stop there; the forces come on at the same contacts."""
+    from rrc_opt.evaluation.problems import episode_problem
+
+    state, goal = episode_problem("cube", 2, 3)
+    runs = [plan_and_execute(state, goal, options=EpisodeOptions(duration=3.0, stop_at="grasped", approach_in_one=one))
+            for one in (False, True)]
+    t_stop, t_one = (next(t for t, e in r.events if e == "grasped") for r in runs)
+    assert t_one < t_stop - 0.05
+    assert np.array_equal(runs[0].plans[-1].grasp.points, runs[1].plans[-1].grasp.points)
 
 
 def test_an_object_held_in_the_goal_region_is_not_let_go(robot):

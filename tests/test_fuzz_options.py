@@ -157,6 +157,7 @@ OBJECT_SWITCH = Arg(values([True, False, np.True_, (), ("cube",), ("cube", "cubo
     "tip_gain": fraction(), "tip_rotation_gain": fraction(), "max_plans": fz.integer(1, 20),
     "max_preliminary": fz.integer(0, 10), "count_planning_time": fz.flag(),
     "home_between_steps": fz.flag(), "plan_during_release": fz.flag(), "approach_while_planning": fz.flag(),
+    "place_level": fz.flag(), "approach_in_one": fz.flag(),
     "retry_cost": fz.optional(positive(100.0)), "stall_time": positive(10.0),
     "platform": fz.choice(PLATFORMS),
     "observation": Arg(either(values(["exact", "cube", "cuboid", "tracker"]), values([ObservationModel()])),

@@ -55,6 +55,9 @@ class EpisodeOptions:
             True or False: every object or none. The default, every object, is measured (README's figures):
             timed moves bring both objects to their goals sooner. The cuboid lost by them until a timed
             approach that swings a fingertip into the wall is timed leg by leg.
+        approach_in_one: a timed approach goes through the pre-grasp points in to the contacts without stopping
+            there (one move through the points above them, them and the contacts); False: it stops at the
+            pre-grasp points, then moves in.
         approach_clearance: distance [m] of the pre-grasp fingertips from the contacts, along the normals.
         approach_lift: height [m] above the pre-grasp points the fingertips come from.
         grasp_ramp: time [s] over which the fingertip forces ramp up (and down when releasing).
@@ -103,6 +106,10 @@ class EpisodeOptions:
             until the pose seen lies within ``place_tolerance`` [m] of it horizontally: what the carry missed
             is made up in the air, not left on the floor.
         place_tolerance: [m], see ``place_adjust_time``.
+        place_level: while adjusting above the goal (``place_adjust_time``), also turn the tips about the
+            object's centre until it is level (a face down, within 2 degrees): an object that turned in the
+            grasp on the way (by 6-19 degrees in traced cube level-1 episodes) lands on an edge and falls flat,
+            several millimetres from where it was set down.
         control_period: period [s] of the controller, at most :data:`MAX_CONTROL_PERIOD` (a multiple of the
             simulation step, rounded to the nearest; at least one step): the inverse dynamics, the fingertip
             forces and the joint set point are computed once per period, while the joint PD law runs in the
@@ -173,6 +180,7 @@ class EpisodeOptions:
     approach_time: float = 0.4
     motion_timing: TimingOptions | None = field(default_factory=lambda: FREE_MOTION)
     timed_moves: bool | tuple[str, ...] = True
+    approach_in_one: bool = False
     approach_clearance: float = 0.03
     approach_lift: float = 0.05
     grasp_ramp: float = 0.1
@@ -191,6 +199,7 @@ class EpisodeOptions:
     carry_height: float = 0.015
     place_adjust_time: float = 1.0
     place_tolerance: float = 0.003
+    place_level: bool = True
     max_preliminary: int = 5
     direct_first: bool | tuple[str, ...] = ("cube",)
     direct_tolerance: float = 0.05
@@ -243,7 +252,8 @@ class EpisodeOptions:
             min_friction_share=partial(number, strict=True, high=1.0), firmer_after=partial(integer, low=1),
             firmer_levels=_levels,
             tip_rotation_gain=fraction, max_plans=partial(integer, low=1), max_preliminary=integer,
-            count_planning_time=flag, home_between_steps=flag, plan_during_release=flag,
+            count_planning_time=flag, home_between_steps=flag, place_level=flag, approach_in_one=flag,
+            plan_during_release=flag,
             approach_while_planning=flag, roadmap=flag, retry_cost=partial(optional_number, strict=True),
             stall_time=positive,
             direct_first=_object_switch, timed_moves=_object_switch,

@@ -65,6 +65,9 @@ _AHEAD_DISTANCE = 0.002
 be the one made from where it lay then (``EpisodeOptions.plan_during_release``)."""
 _AHEAD_ANGLE = math.radians(2.0)
 """Largest turn [rad] of it, likewise."""
+_LEVEL_TOLERANCE = math.radians(2.0)
+"""An object held for placing counts as level within this [rad] (:func:`tilt_correction`): tilted by more, it
+lands on an edge and falls flat, several millimetres from where it was set down."""
 
 
 def orientation_correction(pose: Pose, goal: Goal) -> Array:
@@ -77,6 +80,26 @@ def orientation_correction(pose: Pose, goal: Goal) -> Array:
     s = float(np.linalg.norm(axis))
     angle = math.atan2(s, float(a @ b))
     return np.asarray(axis * (angle / s), dtype=float) if s > 1e-9 else np.zeros(3)
+
+
+def tilt_correction(pose: Pose) -> Array:
+    """(3,) rotation vector [rad], world frame, that turns ``pose`` level: the object axis nearest the vertical
+    onto it (a face down, the turn about the vertical kept)."""
+    R = pose.rotation
+    k = int(np.argmax(np.abs(R[2])))
+    a = R[:, k] * math.copysign(1.0, float(R[2, k]))  # that axis, pointing up
+    axis = np.array([a[1], -a[0], 0.0])  # a x z
+    s = float(np.linalg.norm(axis))
+    return np.asarray(axis * (math.atan2(s, float(a[2])) / s), dtype=float) if s > 1e-9 else np.zeros(3)
+
+
+def _inner_points(active: NDArray[np.bool_], tips: Array, pre: Array) -> tuple[Array, NDArray[np.bool_]]:
+    """Where an approach's move in ends for the ``active`` fingers: the tip centres at the contacts ``tips``
+    (3, 3) [m], those lower than their pre-grasp points ``pre`` (3, 3) at those points' height; and which."""
+    inner = tips.copy()
+    low = active & (tips[:, 2] < pre[:, 2] - 1e-4)
+    inner[low, 2] = pre[low, 2]
+    return inner, low
 
 
 def _moved_less(a: Pose, b: Pose) -> bool:
@@ -352,10 +375,13 @@ class EpisodeRunner:
             self.step(Sq[i], Sdq[i], Sddq[i], n=k)
         return path.qs[-1] if n == len(Sq) else Sq[n - 1]
 
-    def touches(self, path: _FreePath, pose: Pose) -> bool:
+    def touches(self, path: _FreePath, pose: Pose, tips: NDArray[np.bool_] | None = None) -> bool:
         """Whether a finger of the move ``path`` hits the object at ``pose`` or another finger on the way
-        (the capsule model, every :data:`_ROUTE_CHECK` s of the move; the floor and the wall not counted)."""
+        (the capsule model, every :data:`_ROUTE_CHECK` s of the move; the floor and the wall not counted; nor,
+        for the fingers of the mask ``tips`` (3,), their tips touching the object)."""
         collision, allowed = self.planner.collision, self._floor_pairs
+        if tips is not None:
+            allowed = allowed | collision.tip_contacts(int(k) for k in np.flatnonzero(tips))
         return any(collision.in_collision(q, pose, allowed, wall=False)
                    for q in path.configurations(max(1, int(round(_ROUTE_CHECK / self.dt)))))
 
@@ -406,7 +432,8 @@ class EpisodeRunner:
                 on = plan.grasp is first and not self.rejected(plan, direct)
                 t = self.steps
                 q = self.to_pre_grasp(first, state.object_pose, None if on else
-                                      max(1, int(round((wait - lead) / self.dt))))[2]
+                                      max(1, int(round((wait - lead) / self.dt))),
+                                      into=first.q if on and self.o.approach_in_one else None)[2]
                 wait -= lead + (self.steps - t) * self.dt
             if wait >= 0.5 * self.dt:  # a wait shorter than half a step rounds to none
                 self.wait_for_plan(q, wait)
@@ -430,18 +457,11 @@ class EpisodeRunner:
         grasp, pose = ex.grasp, ex.plan.poses[0]
         q = self.sim.joint_positions().copy()
         act = grasp.active
-        tips, pre, at_pre = self.to_pre_grasp(grasp, pose)
         q1 = np.where(np.repeat(act, 3), ex.grasp_q, q)
-        # In to the contacts; to those lower than the pre-grasp points (where the tips may touch the floor, the
-        # grasp sampler's floor_tolerance) at the pre-grasp points' height, and down while they settle.
-        low = act & (tips[:, 2] < pre[:, 2] - 1e-4)
-        tips[low, 2] = pre[low, 2]
-        end = q1
-        if low.any():
-            inside = self.via(at_pre, (tips,), act)
-            if len(inside) > 1:
-                end = inside[-1]
-        self.free_move([at_pre, end], self.o.approach_time)
+        tips, pre, at = self.to_pre_grasp(grasp, pose, into=ex.grasp_q if self.o.approach_in_one else None)
+        end, inner = self.in_leg(grasp, tips, pre, at, q1)
+        if np.max(np.linalg.norm(self.robot.fingertip_positions(at)[act] - inner[act], axis=1)) > _AT_PRE_GRASP:
+            self.free_move([at, end], self.o.approach_time)
         q = q1
         self.hold(q, self.o.contact_settle)  # let the tips settle on the contacts
         n = max(1, int(round(self.o.grasp_ramp / self.dt)))
@@ -449,22 +469,46 @@ class EpisodeRunner:
             self.step(q, grasp=grasp, force_scale=(i + k) / n, n=k)
         self.sim.grasped(grasp.active)
 
-    def to_pre_grasp(self, grasp: Grasp, pose: Pose, steps: int | None = None) -> tuple[Array, Array, Array]:
+    def in_leg(self, grasp: Grasp, tips: Array, pre: Array, q: Array, q_grasp: Array) -> tuple[Array, Array]:
+        """The move in from the pre-grasp points ``pre`` (3, 3) [m], with the fingers at ``q`` (9,) [rad], to the
+        contacts (tip centres ``tips`` (3, 3) [m], the grasp's joints ``q_grasp`` (9,)): the joints (9,) it ends
+        at and the tip centres (3, 3) [m] there. To contacts lower than the pre-grasp points (where the tips may
+        touch the floor, the grasp sampler's floor_tolerance) it goes at the pre-grasp points' height, and the
+        tips go down as they settle."""
+        act = grasp.active
+        inner, low = _inner_points(act, tips, pre)
+        if low.any():
+            inside = self.via(q, (inner,), act)
+            if len(inside) > 1:
+                return inside[-1], inner
+        return q_grasp, inner
+
+    def to_pre_grasp(self, grasp: Grasp, pose: Pose, steps: int | None = None,
+                     into: Array | None = None) -> tuple[Array, Array, Array]:
         """Move the active fingertips above their pre-grasp points for ``grasp`` of the object at ``pose`` and
         down to them (over the object where the way there would hit it); none of that where they are within
-        :data:`_AT_PRE_GRASP` of those points already. With ``steps``, a timed move for at most that many
-        simulation steps (an untimed one not at all). Returns the tip centres at the contacts and the
-        pre-grasp points (each (3, 3) [m]) and the joint reference (9,) [rad] the move ended at."""
+        :data:`_AT_PRE_GRASP` of those points already. With ``into``, the grasp's joints (9,) [rad], a timed
+        move goes on in to the contacts (:meth:`in_leg`) without stopping at the pre-grasp points, where that
+        way hits no other finger. With ``steps``, a timed move for at most that many simulation steps (an
+        untimed one not at all). Returns the tip centres at the contacts and the pre-grasp points (each (3, 3)
+        [m]) and the joint reference (9,) [rad] the move ended at."""
         q = self.sim.joint_positions().copy()
         act = grasp.active
         tips, pre, above = self.pre_grasp(grasp, pose, q)
-        if np.max(np.linalg.norm(self.robot.fingertip_positions(q)[act] - pre[act], axis=1)) <= _AT_PRE_GRASP:
+        now = self.robot.fingertip_positions(q)[act]
+        if np.max(np.linalg.norm(now - pre[act], axis=1)) <= _AT_PRE_GRASP or (into is not None and np.max(
+                np.linalg.norm(now - _inner_points(act, tips, pre)[0][act], axis=1)) <= _AT_PRE_GRASP):
             return tips, pre, q
         path = self.free_path(self.via(q, (above, pre), act), self.o.approach_time)
         if self.touches(path, pose):
             path = self.over(q, pose, above, pre, act, grasp.tip_radius) or path
         if steps is not None and path.samples is None:
             return tips, pre, q
+        if into is not None and path.samples is not None:
+            end = self.in_leg(grasp, tips, pre, path.qs[-1], np.where(np.repeat(act, 3), into, q))[0]
+            merged = self.free_path([*path.qs, end], self.o.approach_time)
+            if merged.samples is not None and not self.touches(merged, pose, act):
+                path = merged
         return tips, pre, self.run_free(path, steps)
 
     def over(self, q: Array, pose: Pose, above: Array, pre: Array, active: NDArray[np.bool_],
@@ -565,12 +609,14 @@ class EpisodeRunner:
 
     def hold_adjusting(self, ex: _Executable, target: Array, max_time: float | None = None,
                        tolerance: float = 0.0, horizontal: bool = False,
-                       at_goal: bool = False) -> tuple[bool, Array, Pose]:
+                       at_goal: bool = False, level: bool = False) -> tuple[bool, Array, Pose]:
         """Hold the object, adjusting the tips towards ``target`` (3,) [m] (and at level 4 turning it towards
-        the goal's orientation) every ``tip_period``; until the episode ends or, with ``max_time`` [s], until
-        a pose taken after the last adjustment lies within ``tolerance`` [m] of ``target`` or the time is over;
-        ``horizontal``: only the horizontal error counts and is corrected. Returns (False when the object was
-        dropped, the tips' joint reference, the pose they hold the object at).
+        the goal's orientation; with ``level``, turning it level, :func:`tilt_correction`) every
+        ``tip_period``; until the episode ends or, with ``max_time`` [s], until a pose taken after the last
+        adjustment lies within ``tolerance`` [m] of ``target`` (and, with ``level``, within
+        :data:`_LEVEL_TOLERANCE` of level) or the time is over; ``horizontal``: only the horizontal error counts
+        and is corrected. Returns (False when the object was dropped, the tips' joint reference, the pose they
+        hold the object at).
 
         The object counts as dropped when it lies more than ``drop_distance`` from the pose the tips' reference
         holds it at, unless (``at_goal``) it lies in the goal region (RRC cost at most :data:`REACH_COST`):
@@ -609,9 +655,11 @@ class EpisodeRunner:
             e = target - pose.position
             if horizontal:
                 e[2] = 0.0
-            if end is not None and math.sqrt(e @ e) <= tolerance:
+            tilt = tilt_correction(pose) if level else None
+            if end is not None and math.sqrt(e @ e) <= tolerance and (
+                    tilt is None or math.sqrt(tilt @ tilt) <= _LEVEL_TOLERANCE):
                 break
-            if (period and i >= adjust_at and (self.o.tip_gain > 0 or turn > 0)
+            if (period and i >= adjust_at and (self.o.tip_gain > 0 or turn > 0 or level)
                     and sim.pose_confidence >= self.o.min_pose_confidence):
                 adjust_at += period
                 shift = self.o.tip_gain * e
@@ -621,8 +669,9 @@ class EpisodeRunner:
                     shift *= cap / size
                 tips = self.robot.fingertip_positions(q_ref)
                 quat = held.orientation
-                if turn > 0:  # turn the tips about the object's centre
-                    rotvec = turn * orientation_correction(pose, self.goal)
+                if turn > 0 or tilt is not None:  # turn the tips about the object's centre
+                    rotvec = (turn * orientation_correction(pose, self.goal) if tilt is None
+                              else self.o.tip_rotation_gain * tilt)
                     rotvec *= min(1.0, self.o.tip_max_rotation / max(float(np.linalg.norm(rotvec)), 1e-12))
                     turn_by = Rotation.from_rotvec(rotvec)
                     tips = turn_by.apply(tips - pose.position) + pose.position
@@ -632,6 +681,9 @@ class EpisodeRunner:
                     q_ref = r.q
                     held = Pose(held.position + shift, quat)
                     adjusted = self.steps
+                else:
+                    logger.debug("t=%.3f s: tip adjustment refused (%s)", self.steps * self.dt,
+                                 "out of reach" if not r.found else "a joint step over 0.2 rad")
         return True, q_ref, held
 
     def goal_is_carried(self, goal: Goal) -> bool:
@@ -646,10 +698,14 @@ class EpisodeRunner:
         return Goal(Pose(p, goal.pose.orientation), 3, goal.obj)
 
     def place(self, ex: _Executable, height: float, q: Array | None = None, held: Pose | None = None) -> bool:
-        """Lower the held object by ``height`` [m] onto the floor, from the tips' joint reference ``q`` holding
-        it at ``held`` (default: the trajectory's end); False when it was dropped."""
+        """Lower the held object onto the floor, ``height`` [m] below the tips' joint reference ``q`` holding
+        it at ``held`` (default: the trajectory's end), by as much as it is seen above where it would rest
+        there (an object that sags in the grasp is lowered less); False when it was dropped."""
         q = ex.end_q if q is None else q
         start = ex.end_pose[0] if held is None else held.position
+        rest = float(ex.end_pose[0][2]) - height  # the height of the centre resting there
+        if self.sim.pose_confidence >= self.o.min_pose_confidence:
+            height = max(0.0, float(self.sim.object_pose().position[2]) - rest)
         tips = self.robot.fingertip_positions(q) - [0.0, 0.0, height]
         r = self.robot.ik(tips, seed=q, active=ex.grasp.active)
         if r.found:
@@ -900,7 +956,8 @@ class EpisodeRunner:
                     if not centring and self.o.place_adjust_time > 0.0:  # above the goal first, then down
                         above = self.carried(target).pose.position
                         kept, q_held, held = self.hold_adjusting(ex, above, self.o.place_adjust_time,
-                                                                 self.o.place_tolerance, horizontal=True)
+                                                                 self.o.place_tolerance, horizontal=True,
+                                                                 level=self.o.place_level)
                     if kept and self.place(ex, self.o.carry_height, q_held, held):
                         if centring:
                             self.release_for_next(ex.grasp, q_step)
