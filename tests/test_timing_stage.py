@@ -29,10 +29,14 @@ def _least_norm(p, n, mu, f_min, weight):
         cons.append({"type": "ineq", "fun": lambda x, i=i, ni=ni: x[3 * i: 3 * i + 3] @ ni - f_min})
         cons.append({"type": "ineq", "fun": lambda x, i=i, ni=ni: (mu * (x[3 * i: 3 * i + 3] @ ni)) ** 2
                      - np.sum((x[3 * i: 3 * i + 3] - (x[3 * i: 3 * i + 3] @ ni) * ni) ** 2)})
-    res = minimize(lambda x: x @ x, (n * 2.0).ravel(), jac=lambda x: 2 * x, constraints=cons, method="SLSQP",
-                   options={"ftol": 1e-14, "maxiter": 500})
-    assert res.success, res.message
-    return float(res.x @ res.x)
+    # SLSQP may stop on a line search from one start (the squared cone constraint is flat at its axis): the
+    # normals alone, then with a share of the weight on each contact.
+    for start in (n * 2.0, n * 2.0 + weight / len(n), n * 4.0 + weight / len(n)):
+        res = minimize(lambda x: x @ x, start.ravel(), jac=lambda x: 2 * x, constraints=cons, method="SLSQP",
+                       options={"ftol": 1e-14, "maxiter": 500})
+        if res.success:
+            return float(res.x @ res.x)
+    raise AssertionError(res.message)
 
 
 def test_holding_torques_are_those_of_least_norm_holding_forces(robot):
