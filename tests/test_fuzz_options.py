@@ -120,7 +120,8 @@ def test_opt_options(args):
     "torque_margin": fz.number(0.0, 0.3, low_open=True, cap=0.396, high_open=True),
     "object_acceleration_limit": positive(10.0), "grid_points": fz.integer(2, 500, cap=MAX_GRID_POINTS),
     "use_torque": fz.flag(), "profile": fz.choice(PROFILES), "grasp_force": fz.optional(fz.number(0.0, 5.0)),
-    "wrench_force_cap": fz.optional(positive(5.0)), "wrench_margin": fz.number(0.0, 1.0)}))
+    "wrench_force_cap": fz.optional(positive(5.0)), "wrench_margin": fz.number(0.0, 1.0),
+    "object_angular_acceleration_limit": fz.optional(positive(50.0))}))
 def test_timing_options(args):
     check_options(TimingOptions, args)
 

@@ -1,5 +1,6 @@
 """TOPPRA timing: limits, waypoints and derivatives checked on the 1 kHz samples; the grid; failures."""
 
+import dataclasses
 import itertools
 import math
 
@@ -184,3 +185,29 @@ def test_holding_torques_are_kept_within_the_bound_at_1khz(robot, profile):
     assert np.all(np.abs(tau).max(axis=0) <= bound * 1.01)
     with pytest.raises(InvalidInputError):
         time_parametrize(Q, P, R, robot, opts, hold_torques=np.zeros((len(Q) - 1, 9)))
+
+
+def test_the_angular_acceleration_bound_holds_on_1khz_samples(robot):
+    """With ``object_angular_acceleration_limit``, the object's angular acceleration (second differences of
+    its body rotation between 1 kHz samples, away from the waypoints where the slerp's turn changes axis)
+    stays within the bound, the bound is reached, and the motion is slower than without it."""
+    rng = np.random.default_rng(3)
+    Q, P, _ = make_path(robot, rng, 6)
+    turn = np.r_[np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8]) * math.sin(0.6), math.cos(0.6)]
+    R = se3.slerp(np.array([0.0, 0.0, 0.0, 1.0]), turn, np.linspace(0.0, 1.0, 6))  # 69 degrees, one axis
+    fast = TimingOptions(velocity_limit=10.0, acceleration_limit=100.0, object_acceleration_limit=5.0)
+    limit = 4.0
+    free = time_parametrize(Q, P, R, robot, fast).trajectory
+    bound = time_parametrize(Q, P, R, robot, dataclasses.replace(fast, object_angular_acceleration_limit=limit))
+    assert bound.found and free is not None
+    traj = bound.trajectory
+    S = traj.sample(1000.0)
+    t, quats = S["t"], S["quaternions"]
+    keep = slice(0, len(t) - 1 if t[-1] - t[-2] < 1e-3 - 1e-9 else len(t))
+    t, quats = t[keep], quats[keep]
+    w = se3.quat_log(se3.quat_multiply(se3.quat_conjugate(quats[:-1]), quats[1:])) / 1e-3  # body, per step
+    alpha = np.diff(w, axis=0) / 1e-3
+    near_waypoint = np.min(np.abs(t[1:-1, None] - traj.waypoint_times[None]), axis=1) < 2e-3
+    peak = np.abs(alpha[~near_waypoint]).max()
+    assert peak <= 1.01 * limit and peak >= 0.9 * limit
+    assert traj.duration > free.duration

@@ -121,6 +121,10 @@ class TimingOptions:
             constraint is ``|tau| <= 0.396 - torque_margin`` (see :meth:`torque_bound`).
         object_acceleration_limit: bound on each axis of the object's linear
             acceleration [m/s^2], so the grasp holds.
+        object_angular_acceleration_limit: when set, the bound on each axis (object frame) of the object's
+            angular acceleration [rad/s^2] along the slerp segments between the path's poses (the turn a grasp
+            must make the object follow; at a pose where the axis of the turn changes, the angular velocity
+            changes direction). None: no such bound. Time-optimal profile only.
         grid_points: about how many TOPPRA grid points along the path, 2 to :data:`MAX_GRID_POINTS`;
             every waypoint is one, so a path with more waypoints gets more.
         use_torque: whether to add the joint-torque constraint.
@@ -147,6 +151,7 @@ class TimingOptions:
     acceleration_limit: float = 30.0
     torque_margin: float = 0.1
     object_acceleration_limit: float = 1.0
+    object_angular_acceleration_limit: float | None = None
     grid_points: int = 200
     use_torque: bool = True
     profile: Profile = "time_optimal"
@@ -158,6 +163,7 @@ class TimingOptions:
         positive = partial(number, strict=True)
         check_fields(self, "TimingOptions", grasp_force=optional_number,
                      wrench_force_cap=partial(optional_number, strict=True), wrench_margin=number,
+                     object_angular_acceleration_limit=partial(optional_number, strict=True),
                      velocity_limit=partial(number, strict=True, high=float(VELOCITY_LIMIT.min())),
                      acceleration_limit=positive, torque_margin=positive, object_acceleration_limit=positive,
                      grid_points=partial(integer, low=2, high=MAX_GRID_POINTS), use_torque=flag,

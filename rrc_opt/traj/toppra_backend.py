@@ -13,7 +13,10 @@ interval split evenly) under, for every joint ``j``:
   never above 0.396 N m (no timing can lower a static torque;
   :meth:`~rrc_opt.traj.timing.TimingOptions.torque_bound`),
 - per axis of the object position ``p(s)``:
-  ``|p'(s) sdd + p''(s) sd^2| <= object_acceleration_limit``.
+  ``|p'(s) sdd + p''(s) sd^2| <= object_acceleration_limit``;
+- where ``object_angular_acceleration_limit`` is set, per axis of the object's
+  body frame, ``|w(s) sdd| <= object_angular_acceleration_limit`` with ``w(s)``
+  the rotation per unit ``s`` of the slerp segment ``s`` lies on (constant on it).
 
 The velocity bound holds at the grid points. The acceleration, torque and
 object constraints hold at both ends and at the middle of every grid interval
@@ -105,6 +108,8 @@ def solve_toppra(q_spline: CubicSpline, knots: Array, Qk: Array, p_spline: Cubic
         constraint.JointAccelerationConstraint(np.full(9, opts.acceleration_limit), discretization_scheme=colloc),
         _object_constraint_class()(p_spline, opts.object_acceleration_limit),
     ]
+    if opts.object_angular_acceleration_limit is not None and quaternions is not None:
+        second_order.append(_angular_constraint_class()(knots, quaternions, opts.object_angular_acceleration_limit))
     if opts.use_torque:
         static = np.array([robot.gravity_torques(q) for q in q_spline(grid)])
         if hold is None:
@@ -182,6 +187,41 @@ def _object_constraint_class() -> type[Any]:
             return a, b, np.zeros_like(a), self._F, self._g, None, None
 
     return ObjectAccelerationConstraint
+
+
+@lru_cache(maxsize=1)
+def _angular_constraint_class() -> type[Any]:
+    """The TOPPRA constraint ``|w(s) u| <= alpha_max`` per body axis (class built on first use)."""
+    _toppra()
+    from toppra.constraint import LinearConstraint
+
+    from ..geometry import quat_conjugate, quat_log, quat_multiply
+
+    class AngularAccelerationConstraint(LinearConstraint):  # type: ignore[misc]  # toppra has no type information
+        """Canonical linear constraint on the object's angular acceleration along its slerp segments.
+
+        With ``u = sdd`` and ``x = sd^2``: ``a = w(s)`` (the body rotation per unit ``s`` of the segment, constant
+        on it, so its angular acceleration is ``w u``), ``b = c = 0``, ``F = [I; -I]``, ``g = alpha_max``.
+        """
+
+        def __init__(self, knots: Array, Qk: Array, alpha_max: float) -> None:
+            super().__init__()
+            self._knots = knots
+            rel = quat_multiply(quat_conjugate(Qk[:-1]), Qk[1:])
+            self._w = quat_log(rel) / np.diff(knots)[:, None]
+            self.dof = 3
+            self.identical = True
+            self._F = np.vstack((np.eye(3), -np.eye(3)))
+            self._g = np.full(6, float(alpha_max))
+            self._format_string = f"    Object angular acceleration limit: {alpha_max} rad/s^2 per axis\n"
+
+        def compute_constraint_params(self, path: object, gridpoints: Array) -> ConstraintParams:
+            s = np.asarray(gridpoints, dtype=float)
+            k = np.clip(np.searchsorted(self._knots, s, side="right") - 1, 0, len(self._knots) - 2)
+            a = self._w[k]
+            return a, np.zeros_like(a), np.zeros_like(a), self._F, self._g, None, None
+
+    return AngularAccelerationConstraint
 
 
 @lru_cache(maxsize=1)
