@@ -10,7 +10,7 @@ from scipy.spatial.transform import Rotation
 from rrc_opt import CUBE, CUBOID, InvalidInputError, Pose, State, evaluate_state, sample_goal, sample_initial_pose
 from rrc_opt.control import ControlOptions, EpisodeOptions, plan_and_execute
 from rrc_opt.control.episode import orientation_correction
-from rrc_opt.model.mujoco_scene import build_scene
+from rrc_opt.model.mujoco_scene import SceneOptions, build_scene
 from rrc_opt.planning import PlanOptions
 from rrc_opt.traj.optimize import OptOptions
 
@@ -79,8 +79,8 @@ def test_episode_options_are_checked():
                 dict(scene="cube"), dict(direct_tolerance=-0.01)):
         with pytest.raises(InvalidInputError):
             EpisodeOptions(**bad)
-    assert EpisodeOptions().goes_direct("cube") and not EpisodeOptions().goes_direct("cuboid")
-    assert EpisodeOptions(direct_first=True).goes_direct("cuboid")
+    assert EpisodeOptions().goes_direct("cube") and EpisodeOptions().goes_direct("cuboid")
+    assert not EpisodeOptions(direct_first=("cube",)).goes_direct("cuboid")
     assert not EpisodeOptions(direct_first=()).goes_direct("cube")
     assert EpisodeOptions().free_motion("cube") is not None and EpisodeOptions().free_motion("cuboid") is not None
     assert EpisodeOptions(timed_moves=("cube",)).free_motion("cuboid") is None
@@ -388,7 +388,7 @@ def test_a_plan_made_during_a_release_is_charged_what_is_left_of_its_time():
         ahead += 1
         released = [s for s, f in res.events if s <= t and f.startswith("at the centre; releasing")][-1]
         took = t - released  # the release, from the forces going off to the plan
-        assert took > 0.3
+        assert took > 0.2  # the forces ramp down, the tips back off and go up
         assert int(m.group(2)) / 1e3 == pytest.approx(max(0.0, work - took), abs=1.5e-3)
         waits.append(int(m.group(2)) / 1e3)
     assert ahead >= 1
@@ -453,7 +453,9 @@ def test_a_hold_away_from_the_goal_that_comes_no_nearer_is_given_up():
     # The options the case was traced with: fingers home between steps, smooth free moves, no moves while planning.
     smooth = dataclasses.replace(FREE_MOTION, profile="smooth")
     opts = EpisodeOptions(duration=120.0, plan=PlanOptions(seed=12), retry_cost=5.0, home_between_steps=True,
-                          approach_while_planning=False, motion_timing=smooth, stop_at="held away from the goal")
+                          approach_while_planning=False, motion_timing=smooth, stop_at="held away from the goal",
+                          contact_settle=0.05, grasp_ramp=0.1, direct_first=("cube",), approach_in_one=False,
+                          scene=SceneOptions(tip_condim=3))
     res = plan_and_execute(state, goal, options=opts)
     t_stop, text = res.events[-2]  # the last is "episode over"
     assert text.startswith("held away from the goal")

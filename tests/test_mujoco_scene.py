@@ -353,8 +353,11 @@ def test_scene_options():
     for g in tips:
         assert m.geom_condim[g] == 6 and m.geom_priority[g] > m.geom_priority[geom]
         np.testing.assert_allclose(m.geom_friction[g], [0.3, 0.002, 1e-4])
-    nominal = SceneOptions().build("cube").model
-    assert all(nominal.geom_condim[g] == 3 and nominal.geom_priority[g] == 0 for g in tips)
+    nominal = SceneOptions().build("cube").model  # torsional friction by default
+    assert all(nominal.geom_condim[g] == 4 and nominal.geom_priority[g] > nominal.geom_priority[geom] for g in tips)
+    np.testing.assert_allclose(nominal.geom_friction[tips[0]][:2], [CUBE.friction, 0.001])
+    point = SceneOptions(tip_condim=3).build("cube").model
+    assert all(point.geom_condim[g] == 3 and point.geom_priority[g] == 0 for g in tips)
     for bad in (dict(tip_condim=5), dict(tip_condim=True), dict(friction=0.0), dict(mass=-1.0),
                 dict(tip_torsional_friction=float("nan"))):
         with pytest.raises(InvalidInputError):

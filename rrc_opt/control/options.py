@@ -57,13 +57,15 @@ class EpisodeOptions:
             approach that swings a fingertip into the wall is timed leg by leg.
         approach_in_one: a timed approach goes through the pre-grasp points in to the contacts without stopping
             there (one move through the points above them, them and the contacts); False: it stops at the
-            pre-grasp points, then moves in.
+            pre-grasp points, then moves in. The default is measured: the cube is grasped about 0.08 s sooner
+            (levels 2-3 +0.02k to +0.04k over 20 seeds; see README).
         approach_clearance: distance [m] of the pre-grasp fingertips from the contacts, along the normals.
         approach_lift: height [m] above the pre-grasp points the fingertips come from.
         grasp_ramp: time [s] over which the fingertip forces ramp up (and down when releasing).
         contact_settle: time [s] the fingertips rest on their contacts before the forces ramp up. The
-            defaults (0.05 s and 0.1 s, from 0.2 s each) are measured: over 20 seeds per object and level no
-            cell got worse beyond its spread, the cube's level 2 gained +0.14k +- 0.03k (see README).
+            defaults (no rest and a 0.05 s ramp, from 0.05 s and 0.1 s, and 0.2 s each before that) are
+            measured: over 20 seeds per object and level, levels 2-3 gained +0.04k to +0.13k (cube level 2
+            +0.039k +- 0.002k) and no cell got worse beyond its spread (see README).
         drop_distance: object position error [m] beyond which the object counts as dropped.
         settle_time: longest wait [s] for the object to come to rest after a drop.
         max_plans: plans per episode at most (plans from an object outside the workspace, e.g. lying on a
@@ -92,9 +94,9 @@ class EpisodeOptions:
             (RRC cost) from it (such a plan is not carried out and does not count towards ``max_plans``; it
             is tried again after a drop, not between the steps of a move-to-centre and align sequence, and
             never again once such a plan dropped the object); True or False: for every object or none. The
-            default, the cube only, is measured: straight plans brought the cube to its goal sooner at every
-            level, while the cuboid, grasped far from the centre, dropped more at levels 3 and 4 (see
-            README's figures).
+            default, every object, is measured: straight plans bring the cube to its goal sooner at every
+            level, and the cuboid at levels 2 and 3 in about half the time (median 1.3-1.6 s against 3.1 s;
+            +0.28k and +0.25k over 20 seeds), its level 4 no worse beyond its spread (see README).
         direct_budget: planning budget [s] of a plan straight to the goal (``direct_first``; None: the plan
             options' budget). The default, 0.3 s, is measured: such plans, where they succeed, take 0.15-0.3 s
             of modelled planning time; where they fail, they used the whole 1 s budget (17 of 20 cube level-4
@@ -105,7 +107,9 @@ class EpisodeOptions:
             horizontally towards the point above the goal for at most this long [s] (0: lowered at once),
             until the pose seen lies within ``place_tolerance`` [m] of it horizontally: what the carry missed
             is made up in the air, not left on the floor.
-        place_tolerance: [m], see ``place_adjust_time``.
+        place_tolerance: [m], see ``place_adjust_time``. Each millimetre the object ends away from a level-1
+            goal costs about 0.15k over an episode; the default, 1 mm (from 3 mm), gained the cube +0.04k +-
+            0.02k over 20 seeds (the cuboid +0.003k +- 0.004k).
         place_level: while adjusting above the goal (``place_adjust_time``), also turn the tips about the
             object's centre until it is level (a face down, within 2 degrees): an object that turned in the
             grasp on the way (by 6-19 degrees in traced cube level-1 episodes) lands on an edge and falls flat,
@@ -180,11 +184,11 @@ class EpisodeOptions:
     approach_time: float = 0.4
     motion_timing: TimingOptions | None = field(default_factory=lambda: FREE_MOTION)
     timed_moves: bool | tuple[str, ...] = True
-    approach_in_one: bool = False
+    approach_in_one: bool = True
     approach_clearance: float = 0.03
     approach_lift: float = 0.05
-    grasp_ramp: float = 0.1
-    contact_settle: float = 0.05
+    grasp_ramp: float = 0.05
+    contact_settle: float = 0.0
     drop_distance: float = 0.03
     settle_time: float = 1.0
     max_plans: int = 30
@@ -198,10 +202,10 @@ class EpisodeOptions:
     align_tolerance: float | None = 0.05
     carry_height: float = 0.015
     place_adjust_time: float = 1.0
-    place_tolerance: float = 0.003
+    place_tolerance: float = 0.001
     place_level: bool = True
     max_preliminary: int = 5
-    direct_first: bool | tuple[str, ...] = ("cube",)
+    direct_first: bool | tuple[str, ...] = True
     direct_tolerance: float = 0.05
     direct_budget: float | None = 0.3
     control_period: float = 0.005

@@ -26,9 +26,9 @@ builder adds to the URDF import:
   0.04 m (see :class:`~rrc_opt.model.wall.WallProfile`); above the ring
   nothing stops a fingertip;
 - contact solver options: elliptic friction cones, ``impratio`` = :data:`IMPRATIO`;
-- the fingertip contacts: point contacts with sliding friction (condim 3) by default; with
-  :class:`SceneOptions` ``tip_condim`` 4 or 6 the fingertips' geoms take contact priority and add
-  torsional (and rolling) friction, as soft rubber tips have (:data:`TIP_TORSIONAL_FRICTION`);
+- the fingertip contacts: by default (``tip_condim`` 4, :class:`SceneOptions`) the fingertips' geoms take
+  contact priority and add torsional friction to the sliding friction, as soft rubber tips have
+  (:data:`TIP_TORSIONAL_FRICTION`); 6 adds rolling friction, 3 gives point contacts (sliding friction only);
 - a site at each fingertip (``tip_0/_120/_240``). MuJoCo fuses the fixed tip
   link into the lower link, so the site sits on ``finger_lower_link_<n>`` at
   the tip frame's placement read from the Pinocchio model.
@@ -143,10 +143,13 @@ class SceneOptions:
     Attributes:
         friction: sliding friction coefficient of the object's contacts (None: the object's nominal).
         mass: the object's mass [kg], its inertia scaled with it (None: the nominal).
-        tip_condim: MuJoCo contact dimension of the fingertip contacts: 3 (sliding friction only, the
-            default), 4 (with torsional friction, as soft rubber tips have) or 6 (also rolling friction).
-            With 4 or 6 the fingertips' geoms take contact priority, so their contacts with the object, the
-            floor and the wall use the object's friction and these values.
+        tip_condim: MuJoCo contact dimension of the fingertip contacts: 3 (point contacts, sliding friction
+            only), 4 (with torsional friction, as soft rubber tips have: the default) or 6 (also rolling
+            friction). With 4 or 6 the fingertips' geoms take contact priority, so their contacts with the
+            object, the floor and the wall use the object's friction and these values. Point contacts cannot
+            hold a two-finger pinch against a turn about its line: with them the cuboid's level 4 dropped
+            the object 0.40 times per episode over 20 seeds, with condim 4 0.05 times (README's figures);
+            the planner and the controller still assume point contacts.
         tip_torsional_friction: [m], see :data:`TIP_TORSIONAL_FRICTION` (condim 4 and 6).
         tip_rolling_friction: [m], see :data:`TIP_ROLLING_FRICTION` (condim 6).
         impratio: MuJoCo's ratio of frictional to normal constraint impedance (> 0; see :data:`IMPRATIO`).
@@ -154,7 +157,7 @@ class SceneOptions:
 
     friction: float | None = None
     mass: float | None = None
-    tip_condim: int = 3
+    tip_condim: int = 4
     tip_torsional_friction: float = TIP_TORSIONAL_FRICTION
     tip_rolling_friction: float = TIP_ROLLING_FRICTION
     impratio: float = IMPRATIO
@@ -200,7 +203,7 @@ def build_scene(
     joint_damping: float = DEFAULT_JOINT_DAMPING,
     friction: float | None = None,
     mass: float | None = None,
-    tip_condim: int = 3,
+    tip_condim: int = 4,
     tip_friction: tuple[float, float] = (TIP_TORSIONAL_FRICTION, TIP_ROLLING_FRICTION),
     impratio: float = IMPRATIO,
 ) -> MujocoScene:
