@@ -148,6 +148,22 @@ def solve_toppra(q_spline: CubicSpline, knots: Array, Qk: Array, p_spline: Cubic
     return sd, ""
 
 
+def _segment_rotations(knots: Array, Qk: Array) -> Array:
+    """(k - 1, 3) body rotation per unit ``s`` of each slerp segment between the quaternions ``Qk`` (k, 4)
+    at ``knots`` (k,) (constant on the segment)."""
+    from ..geometry import quat_conjugate, quat_log, quat_multiply
+
+    rel = quat_multiply(quat_conjugate(Qk[:-1]), Qk[1:])
+    out: Array = quat_log(rel) / np.diff(knots)[:, None]
+    return out
+
+
+def _segment_of(knots: Array, s: Array) -> Array:
+    """Index of the segment between ``knots`` that each path parameter of ``s`` lies on."""
+    out: Array = np.clip(np.searchsorted(knots, s, side="right") - 1, 0, len(knots) - 2)
+    return out
+
+
 @lru_cache(maxsize=1)
 def _toppra() -> ModuleType:
     """The ``toppra`` package with its ``algorithm`` and ``constraint`` modules, imported on first use."""
@@ -195,8 +211,6 @@ def _angular_constraint_class() -> type[Any]:
     _toppra()
     from toppra.constraint import LinearConstraint
 
-    from ..geometry import quat_conjugate, quat_log, quat_multiply
-
     class AngularAccelerationConstraint(LinearConstraint):  # type: ignore[misc]  # toppra has no type information
         """Canonical linear constraint on the object's angular acceleration along its slerp segments.
 
@@ -207,8 +221,7 @@ def _angular_constraint_class() -> type[Any]:
         def __init__(self, knots: Array, Qk: Array, alpha_max: float) -> None:
             super().__init__()
             self._knots = knots
-            rel = quat_multiply(quat_conjugate(Qk[:-1]), Qk[1:])
-            self._w = quat_log(rel) / np.diff(knots)[:, None]
+            self._w = _segment_rotations(knots, Qk)
             self.dof = 3
             self.identical = True
             self._F = np.vstack((np.eye(3), -np.eye(3)))
@@ -216,9 +229,7 @@ def _angular_constraint_class() -> type[Any]:
             self._format_string = f"    Object angular acceleration limit: {alpha_max} rad/s^2 per axis\n"
 
         def compute_constraint_params(self, path: object, gridpoints: Array) -> ConstraintParams:
-            s = np.asarray(gridpoints, dtype=float)
-            k = np.clip(np.searchsorted(self._knots, s, side="right") - 1, 0, len(self._knots) - 2)
-            a = self._w[k]
+            a = self._w[_segment_of(self._knots, np.asarray(gridpoints, dtype=float))]
             return a, np.zeros_like(a), np.zeros_like(a), self._F, self._g, None, None
 
     return AngularAccelerationConstraint
@@ -266,7 +277,7 @@ def _wrench_class() -> type[Any]:
     _toppra()
     from toppra.constraint import LinearConstraint
 
-    from ..geometry import quat_conjugate, quat_log, quat_multiply, quat_to_matrix, slerp
+    from ..geometry import quat_to_matrix, slerp
 
     class WrenchConstraint(LinearConstraint):  # type: ignore[misc]  # toppra has no type information
         """Canonical linear constraint ``A w <= b - margin``, ``|E w| <= eq_tol`` on the wrench ``w`` (object
@@ -278,8 +289,7 @@ def _wrench_class() -> type[Any]:
             super().__init__()
             self._dp, self._ddp = p_spline.derivative(1), p_spline.derivative(2)
             self._knots, self._Q, self._lim = knots, Qk, limits
-            rel = quat_multiply(quat_conjugate(Qk[:-1]), Qk[1:])
-            self._w = quat_log(rel) / np.diff(knots)[:, None]  # body rotation per unit s, per segment
+            self._w = _segment_rotations(knots, Qk)  # body rotation per unit s, per segment
             E = limits.E
             self.dof = 6
             self.identical = True
@@ -289,7 +299,7 @@ def _wrench_class() -> type[Any]:
 
         def compute_constraint_params(self, path: object, gridpoints: Array) -> ConstraintParams:
             s = np.asarray(gridpoints, dtype=float)
-            k = np.clip(np.searchsorted(self._knots, s, side="right") - 1, 0, len(self._knots) - 2)
+            k = _segment_of(self._knots, s)
             f = (s - self._knots[k]) / (self._knots[k + 1] - self._knots[k])
             lim = self._lim
             I = lim.inertia
