@@ -92,3 +92,41 @@ def test_a_cuboid_where_no_grasp_exists_is_pushed_and_grasped():
                                                                 push=PushOptions(max_pushes=0)))
     assert "grasped" not in [e for _, e in idle.events]
     assert np.allclose(idle.final_pose.position, STUCK.position, atol=0.002)
+
+
+# A cuboid standing on an end by the rim (the start of "anywhere" cuboid level 1 #14): no grasp exists, and a
+# push at the height of its centre would take the pushing finger's links through it or the wall.
+STANDING = Pose([0.04411255702688836, -0.17486507672559318, 0.04],
+                [-0.34108812652099546, 0.6194020422523624, 0.6194020422523624, -0.3410881265209955])
+
+
+def test_a_standing_cuboid_is_pushed_near_its_top_on_a_way_that_clears_it(planner):
+    o = PushOptions()
+    robot, col = planner.robot, planner.collision
+    sampler = planner.sampler(PlanOptions().grasp)
+    assert not list(itertools.islice(sampler.sample(STANDING, Q_HOME, 0, budget=2.0), 1))
+    top = float(np.max(STANDING.rotation @ CUBOID.corners.T, axis=1)[2] + STANDING.position[2])
+    assert top == pytest.approx(0.08)
+    push = plan_push(robot, col, STANDING, Q_HOME, options=o)
+    assert push is not None
+    f = push.finger
+    start = robot.fingertip_positions(push.path[0])[f]
+    assert start[2] == pytest.approx(top - o.top_offset, abs=1e-6)  # near the top, not at the centre
+    assert robot.fingertip_positions(push.above)[f] == pytest.approx(start + [0, 0, o.lift], abs=1e-6)
+    # The way from home to above the start and down, in joint space, at 200 points per leg: no pair of Coal's
+    # list collides (the object where it stands) and no link crosses the wall.
+    for a, b in itertools.pairwise([Q_HOME, push.above, push.path[0]]):
+        for s in np.linspace(0.0, 1.0, 200):
+            assert col.colliding_pairs(a + s * (b - a), STANDING) == []
+
+
+def test_a_standing_cuboid_where_no_grasp_exists_is_toppled_and_grasped():
+    state = State(Q_HOME, np.zeros(9), STANDING, CUBOID)
+    goal = Goal(Pose([-0.019474229986446632, -0.13333506079686713, 0.01], [0.0, 0.0, 0.8616462888591595,
+                                                                           0.5075092835557177]), 1, CUBOID)
+    res = plan_and_execute(state, goal, options=EpisodeOptions(duration=12.0, stop_at="grasped"))
+    assert any(e.startswith("push 1:") for _, e in res.events)
+    t_grasp = [t for t, e in res.events if e == "grasped"]
+    assert t_grasp and t_grasp[0] < 10.0
+    long_axis = res.final_pose.rotation[:, 1]
+    assert abs(long_axis[2]) < 0.3  # it no longer stands

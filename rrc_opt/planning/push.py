@@ -5,7 +5,11 @@ grasp (two or three fingertips) exists there, and planning returns ``no_feasible
 asked. Such places are small (a few centimetres inwards or along the rim, grasps exist again), and a push
 moves the object out of one. The pushing fingertip comes down behind the object (on its side away from the
 push), ``clearance`` from it, at the height of the object's centre (at least a little above the tip's
-radius), and moves in a straight horizontal line; the other fingers wait at their home joints. A push
+radius), and moves in a straight horizontal line; the other fingers wait at their home joints. A cuboid
+standing on an end is 8 cm tall: behind it at that height, the pushing finger's lower link would pass through
+it; where no push at the centre's height passes the checks, such an object is pushed again near its top,
+which topples it: 1 cm below its top, a push of a seventh of its weight tips it about its far edge (2 cm
+base), while sliding it over the floor (friction 0.5) takes half its weight. A push
 towards the target (the arena's centre) goes until the object's centre would lie ``target_radius`` from
 it; one beside it (the finger that reaches the object comes from beyond the wall and cannot get behind it
 there) slides the object as near the target as its line comes, at least ``side_distance``. A push is checked
@@ -71,6 +75,9 @@ class PushOptions:
         speed: the tip's speed along the push [m/s].
         angles: directions tried [rad], about the vertical, relative to the line from the object to the target.
         max_pushes: pushes per episode at most (0: none).
+        top_offset: [m] where no push at the height of the object's centre passes its checks, an object whose
+            top lies more than twice this above its centre (a standing cuboid) is pushed again this much below
+            its top: there the finger's links pass above the object, and it topples over.
     """
 
     target_radius: float = 0.06
@@ -84,13 +91,14 @@ class PushOptions:
     side_distance: float = 0.03
     angles: tuple[float, ...] = (0.0, 0.35, -0.35, 0.7, -0.7, 1.05, -1.05, 1.4, -1.4, 1.75, -1.75)
     max_pushes: int = 4
+    top_offset: float = 0.01
 
     def __post_init__(self) -> None:
         positive = partial(number, strict=True)
         check_fields(self, "PushOptions", target_radius=number, min_distance=number, max_distance=positive,
                      side_distance=number,
                      clearance=number, lift=positive, step=positive, max_joint_step=positive, speed=positive,
-                     angles=_angles, max_pushes=integer)
+                     angles=_angles, max_pushes=integer, top_offset=number)
         if self.side_distance > self.max_distance:
             raise InvalidInputError(f"PushOptions.side_distance ({self.side_distance}) must be <= max_distance "
                                     f"({self.max_distance})")
@@ -187,14 +195,18 @@ def plan_push(robot: TriFinger, collision: CollisionModel, pose: Pose, q_home: A
             continue
         candidates.append((float(np.hypot(*(goal - end.position[:2]))), angle, u, d))
     r_tip = collision.tip_radius
-    height = max(float(c[2]), r_tip + 0.002)
-    for _, _, u, d in sorted(candidates, key=lambda x: x[:2]):
-        start = behind(collision.obj.half_size, pose, np.array([c[0], c[1], height]), u, r_tip + o.clearance)
-        order = np.argsort(np.linalg.norm(robot.fingertip_positions(home) - start, axis=1), kind="stable")
-        for f in (int(k) for k in order):
-            push = _finger_push(robot, collision, pose, home, f, u, start, d + o.clearance, o, clk)
-            if push is not None:
-                return push
+    heights = [max(float(c[2]), r_tip + 0.002)]
+    top = float(np.max(pose.rotation @ corners.T, axis=1)[2] + c[2])
+    if top - o.top_offset > heights[0] + o.top_offset:  # a tall object (a standing cuboid): also near its top
+        heights.append(top - o.top_offset)
+    for height in heights:
+        for _, _, u, d in sorted(candidates, key=lambda x: x[:2]):
+            start = behind(collision.obj.half_size, pose, np.array([c[0], c[1], height]), u, r_tip + o.clearance)
+            order = np.argsort(np.linalg.norm(robot.fingertip_positions(home) - start, axis=1), kind="stable")
+            for f in (int(k) for k in order):
+                push = _finger_push(robot, collision, pose, home, f, u, start, d + o.clearance, o, clk)
+                if push is not None:
+                    return push
     return None
 
 
