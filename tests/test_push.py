@@ -130,3 +130,24 @@ def test_a_standing_cuboid_where_no_grasp_exists_is_toppled_and_grasped():
     assert t_grasp and t_grasp[0] < 10.0
     long_axis = res.final_pose.rotation[:, 1]
     assert abs(long_axis[2]) < 0.3  # it no longer stands
+
+
+# A cuboid leaning on the wall's step, its upper end over the wall (where cuboid level 4 #18 came to rest after
+# a drop): outside the workspace, so no plan starts from here.
+LEANING = Pose([0.1657129, -0.03090552, 0.03225246],
+               [0.7439469202403712, 0.5868928789367016, 0.2124348417910655, 0.23868633499105446])
+
+
+def test_a_cuboid_leaning_on_the_wall_is_pushed_off_it_and_grasped():
+    assert workspace_violation(CUBOID.corners, LEANING, START_SINK_TOLERANCE) != ""
+    state = State(Q_HOME, np.zeros(9), LEANING, CUBOID)
+    goal = Goal(Pose([0.0, 0.0, 0.06], [0.0, 0.0, 0.0, 1.0]), 2, CUBOID)
+    res = plan_and_execute(state, goal, options=EpisodeOptions(duration=25.0, stop_at="grasped"))
+    events = [e for _, e in res.events]
+    assert any(e.startswith("push 1:") for e in events)
+    assert "grasped" in events
+    # Without pushes the loop only waits: the object stays where it leans.
+    idle = plan_and_execute(state, goal, options=EpisodeOptions(duration=6.0, stop_at="grasped",
+                                                                push=PushOptions(max_pushes=0)))
+    assert "grasped" not in [e for _, e in idle.events]
+    assert np.allclose(idle.final_pose.position, LEANING.position, atol=0.002)

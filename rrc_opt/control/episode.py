@@ -46,8 +46,10 @@ simulated time) on a :class:`~rrc_opt.model.platform.Platform`: the embedded MuJ
    plans per episode; from the ``firmer_after``-th drop on, each drop makes the
    controller assume less friction (``drop_friction_factor``), so it squeezes harder;
 7. where a plan finds no grasp at all (the object near the rim, where one finger
-   alone reaches it), **push** the resting object out of that place with one
-   fingertip (:func:`~rrc_opt.planning.push.plan_push`, at most ``push.max_pushes``
+   alone reaches it, or a cuboid standing on an end), or the object lies outside
+   the workspace (leaning on the wall), **push** the resting object out of that
+   place with one fingertip (:func:`~rrc_opt.planning.push.plan_push`: a standing
+   cuboid topples, a leaning one falls off the wall; at most ``push.max_pushes``
    times) and plan again.
 
 Goals on the floor (level 1, and move-to-centre) are planned

@@ -933,7 +933,8 @@ class EpisodeRunner:
                          "fingers home, waiting")
                 uncounted += 1
                 self.release(None, q_home)
-                self.hold(q_home, 0.5)
+                if not self.try_push(q_home):  # e.g. leaning on the wall: pushed off it, it falls into the arena
+                    self.hold(q_home, 0.5)
                 continue
             if plan.status == "no_feasible_grasp" and self.try_push(q_home):
                 continue
