@@ -151,3 +151,38 @@ def test_a_cuboid_leaning_on_the_wall_is_pushed_off_it_and_grasped():
                                                                 push=PushOptions(max_pushes=0)))
     assert "grasped" not in [e for _, e in idle.events]
     assert np.allclose(idle.final_pose.position, LEANING.position, atol=0.002)
+
+
+# A cuboid lying with an end against the wall (where cuboid level 4 #7 came to rest after a drop): no grasp
+# exists, and the one finger that reaches it cannot come down behind it, nor beside its centre (its lower link
+# would cross the wall), only beside a point nearer its inner end.
+AT_WALL = Pose([-0.14912, -0.05649, 0.01], [0.0, 0.0, -0.8616823050101011, 0.5074481305832933])
+
+
+def test_a_cuboid_with_an_end_at_the_wall_is_pushed_beside_its_inner_end(planner):
+    robot, col = planner.robot, planner.collision
+    corners = AT_WALL.rotation @ CUBOID.corners.T + AT_WALL.position[:, None]
+    assert np.max(np.hypot(corners[0], corners[1])) > 0.194  # an end at the wall (inner radius 0.195 m)
+    sampler = planner.sampler(PlanOptions().grasp)
+    assert not list(itertools.islice(sampler.sample(AT_WALL, Q_HOME, 0, budget=2.0), 1))
+    assert plan_push(robot, col, AT_WALL, Q_HOME, options=PushOptions(offsets=())) is None
+    o = PushOptions()
+    push = plan_push(robot, col, AT_WALL, Q_HOME, options=o)
+    assert push is not None
+    start = robot.fingertip_positions(push.path[0])[push.finger]
+    # Its line passes a point of the long axis at one of the offsets, not the centre.
+    axis = AT_WALL.rotation[:, 1]  # the cuboid's long axis (0.04 m half length), horizontal here
+    rel = start - AT_WALL.position
+    u = push.direction
+    # Where the line start + t u meets the long axis: solve rel + t u = s axis in the horizontal plane.
+    t, s = np.linalg.solve(np.column_stack([u[:2], -axis[:2]]), -rel[:2])
+    assert min(abs(abs(s) - f * 0.04) for f in o.offsets) < 1e-6
+
+
+def test_a_cuboid_with_an_end_at_the_wall_is_grasped_within_10_s():
+    state = State(Q_HOME, np.zeros(9), AT_WALL, CUBOID)
+    goal = Goal(Pose([0.0, 0.0, 0.06], [0.0, 0.0, 0.0, 1.0]), 2, CUBOID)
+    res = plan_and_execute(state, goal, options=EpisodeOptions(duration=10.0, stop_at="grasped"))
+    events = [e for _, e in res.events]
+    assert any(e.startswith("push 1:") for e in events)
+    assert "grasped" in events

@@ -59,6 +59,12 @@ def _angles(value: object, name: str) -> tuple[float, ...]:
     return tuple(number(v, name, low=-math.pi, high=math.pi) for v in value)
 
 
+def _fractions(value: object, name: str) -> tuple[float, ...]:
+    if not isinstance(value, (tuple, list)):
+        raise InvalidInputError(f"{name} must be a sequence of fractions in [0, 1], got {value!r}")
+    return tuple(number(v, name, low=0.0, high=1.0) for v in value)
+
+
 @dataclass(frozen=True)
 class PushOptions:
     """Options of :func:`plan_push` and of the episode loop's pushes.
@@ -78,6 +84,9 @@ class PushOptions:
         top_offset: [m] where no push at the height of the object's centre passes its checks, an object whose
             top lies more than twice this above its centre (a standing cuboid) is pushed again this much below
             its top: there the finger's links pass above the object, and it topples over.
+        offsets: where no push through the centre passes its checks, pushes through points off it along the
+            object's longest horizontal axis are tried, at these fractions of its half length on either side
+            (the pushing tip meets a face nearer an end: the object turns as it goes).
     """
 
     target_radius: float = 0.06
@@ -92,13 +101,14 @@ class PushOptions:
     angles: tuple[float, ...] = (0.0, 0.35, -0.35, 0.7, -0.7, 1.05, -1.05, 1.4, -1.4, 1.75, -1.75)
     max_pushes: int = 4
     top_offset: float = 0.01
+    offsets: tuple[float, ...] = (0.75, 0.4)
 
     def __post_init__(self) -> None:
         positive = partial(number, strict=True)
         check_fields(self, "PushOptions", target_radius=number, min_distance=number, max_distance=positive,
                      side_distance=number,
                      clearance=number, lift=positive, step=positive, max_joint_step=positive, speed=positive,
-                     angles=_angles, max_pushes=integer, top_offset=number)
+                     angles=_angles, max_pushes=integer, top_offset=number, offsets=_fractions)
         if self.side_distance > self.max_distance:
             raise InvalidInputError(f"PushOptions.side_distance ({self.side_distance}) must be <= max_distance "
                                     f"({self.max_distance})")
@@ -195,13 +205,19 @@ def plan_push(robot: TriFinger, collision: CollisionModel, pose: Pose, q_home: A
             continue
         candidates.append((float(np.hypot(*(goal - end.position[:2]))), angle, u, d))
     r_tip = collision.tip_radius
-    heights = [max(float(c[2]), r_tip + 0.002)]
+    height = max(float(c[2]), r_tip + 0.002)
+    lines = [np.array([c[0], c[1], height])]  # the points each push's line goes through, in the order tried
     top = float(np.max(pose.rotation @ corners.T, axis=1)[2] + c[2])
-    if top - o.top_offset > heights[0] + o.top_offset:  # a tall object (a standing cuboid): also near its top
-        heights.append(top - o.top_offset)
-    for height in heights:
+    if top - o.top_offset > height + o.top_offset:  # a tall object (a standing cuboid): also near its top
+        lines.append(np.array([c[0], c[1], top - o.top_offset]))
+    # Off the centre along the object's longest horizontal extent (a cuboid lying with an end by the wall).
+    extent = np.abs(pose.rotation) * collision.obj.half_size  # (world axis, body axis) extents
+    k = int(np.argmax(np.hypot(extent[0], extent[1])))
+    side = pose.rotation[:2, k] * collision.obj.half_size[k]
+    lines += [np.array([c[0] + f * side[0], c[1] + f * side[1], height]) for s in o.offsets for f in (s, -s)]
+    for through in lines:
         for _, _, u, d in sorted(candidates, key=lambda x: x[:2]):
-            start = behind(collision.obj.half_size, pose, np.array([c[0], c[1], height]), u, r_tip + o.clearance)
+            start = behind(collision.obj.half_size, pose, through, u, r_tip + o.clearance)
             order = np.argsort(np.linalg.norm(robot.fingertip_positions(home) - start, axis=1), kind="stable")
             for f in (int(k) for k in order):
                 push = _finger_push(robot, collision, pose, home, f, u, start, d + o.clearance, o, clk)
