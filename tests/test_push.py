@@ -78,20 +78,30 @@ def test_no_push_near_the_target_and_bad_options_are_refused(planner):
         plan_push(planner.robot, planner.collision, STUCK, Q_HOME, target=(0.0, np.nan))
 
 
-def test_a_cuboid_where_no_grasp_exists_is_pushed_and_grasped():
-    state = State(Q_HOME, np.zeros(9), STUCK, CUBOID)
-    goal = Goal(Pose([0.0, 0.0, 0.06], [0.0, 0.0, 0.9165206239114964, 0.3999874322336658]), 2, CUBOID)
-    res = plan_and_execute(state, goal, options=EpisodeOptions(duration=20.0, stop_at="grasped"))
-    events = [e for _, e in res.events]
-    assert any(e.startswith("push 1:") for e in events)
+def _pushed_and_grasped(start: Pose, goal: Goal, duration: float, within: float):
+    """The episode from the cuboid at ``start``: it pushes the object, then grasps it within ``within`` [s]."""
+    state = State(Q_HOME, np.zeros(9), start, CUBOID)
+    res = plan_and_execute(state, goal, options=EpisodeOptions(duration=duration, stop_at="grasped"))
+    assert any(e.startswith("push 1:") for _, e in res.events)
     t_grasp = [t for t, e in res.events if e == "grasped"]
-    assert t_grasp and t_grasp[0] < 10.0
-    assert np.hypot(*res.final_pose.position[:2]) < np.hypot(*STUCK.position[:2]) - 0.03
-    # Without pushes the loop only waits: the object is never grasped.
-    idle = plan_and_execute(state, goal, options=EpisodeOptions(duration=8.0, stop_at="grasped",
+    assert t_grasp and t_grasp[0] < within
+    return res
+
+
+def _waits_without_pushes(start: Pose, goal: Goal, duration: float) -> None:
+    """Without pushes the loop only waits: the object is never grasped and stays where it is."""
+    state = State(Q_HOME, np.zeros(9), start, CUBOID)
+    idle = plan_and_execute(state, goal, options=EpisodeOptions(duration=duration, stop_at="grasped",
                                                                 push=PushOptions(max_pushes=0)))
     assert "grasped" not in [e for _, e in idle.events]
-    assert np.allclose(idle.final_pose.position, STUCK.position, atol=0.002)
+    assert np.allclose(idle.final_pose.position, start.position, atol=0.002)
+
+
+def test_a_cuboid_where_no_grasp_exists_is_pushed_and_grasped():
+    goal = Goal(Pose([0.0, 0.0, 0.06], [0.0, 0.0, 0.9165206239114964, 0.3999874322336658]), 2, CUBOID)
+    res = _pushed_and_grasped(STUCK, goal, 20.0, 10.0)
+    assert np.hypot(*res.final_pose.position[:2]) < np.hypot(*STUCK.position[:2]) - 0.03
+    _waits_without_pushes(STUCK, goal, 8.0)
 
 
 # A cuboid standing on an end by the rim (the start of "anywhere" cuboid level 1 #14): no grasp exists, and a
@@ -121,13 +131,9 @@ def test_a_standing_cuboid_is_pushed_near_its_top_on_a_way_that_clears_it(planne
 
 
 def test_a_standing_cuboid_where_no_grasp_exists_is_toppled_and_grasped():
-    state = State(Q_HOME, np.zeros(9), STANDING, CUBOID)
     goal = Goal(Pose([-0.019474229986446632, -0.13333506079686713, 0.01], [0.0, 0.0, 0.8616462888591595,
                                                                            0.5075092835557177]), 1, CUBOID)
-    res = plan_and_execute(state, goal, options=EpisodeOptions(duration=12.0, stop_at="grasped"))
-    assert any(e.startswith("push 1:") for _, e in res.events)
-    t_grasp = [t for t, e in res.events if e == "grasped"]
-    assert t_grasp and t_grasp[0] < 10.0
+    res = _pushed_and_grasped(STANDING, goal, 12.0, 10.0)
     long_axis = res.final_pose.rotation[:, 1]
     assert abs(long_axis[2]) < 0.3  # it no longer stands
 
@@ -140,17 +146,9 @@ LEANING = Pose([0.1657129, -0.03090552, 0.03225246],
 
 def test_a_cuboid_leaning_on_the_wall_is_pushed_off_it_and_grasped():
     assert workspace_violation(CUBOID.corners, LEANING, START_SINK_TOLERANCE) != ""
-    state = State(Q_HOME, np.zeros(9), LEANING, CUBOID)
     goal = Goal(Pose([0.0, 0.0, 0.06], [0.0, 0.0, 0.0, 1.0]), 2, CUBOID)
-    res = plan_and_execute(state, goal, options=EpisodeOptions(duration=25.0, stop_at="grasped"))
-    events = [e for _, e in res.events]
-    assert any(e.startswith("push 1:") for e in events)
-    assert "grasped" in events
-    # Without pushes the loop only waits: the object stays where it leans.
-    idle = plan_and_execute(state, goal, options=EpisodeOptions(duration=6.0, stop_at="grasped",
-                                                                push=PushOptions(max_pushes=0)))
-    assert "grasped" not in [e for _, e in idle.events]
-    assert np.allclose(idle.final_pose.position, LEANING.position, atol=0.002)
+    _pushed_and_grasped(LEANING, goal, 25.0, 25.0)
+    _waits_without_pushes(LEANING, goal, 6.0)
 
 
 # A cuboid lying with an end against the wall (where cuboid level 4 #7 came to rest after a drop): no grasp
@@ -175,14 +173,9 @@ def test_a_cuboid_with_an_end_at_the_wall_is_pushed_beside_its_inner_end(planner
     rel = start - AT_WALL.position
     u = push.direction
     # Where the line start + t u meets the long axis: solve rel + t u = s axis in the horizontal plane.
-    t, s = np.linalg.solve(np.column_stack([u[:2], -axis[:2]]), -rel[:2])
+    _, s = np.linalg.solve(np.column_stack([u[:2], -axis[:2]]), -rel[:2])
     assert min(abs(abs(s) - f * 0.04) for f in o.offsets) < 1e-6
 
 
 def test_a_cuboid_with_an_end_at_the_wall_is_grasped_within_10_s():
-    state = State(Q_HOME, np.zeros(9), AT_WALL, CUBOID)
-    goal = Goal(Pose([0.0, 0.0, 0.06], [0.0, 0.0, 0.0, 1.0]), 2, CUBOID)
-    res = plan_and_execute(state, goal, options=EpisodeOptions(duration=10.0, stop_at="grasped"))
-    events = [e for _, e in res.events]
-    assert any(e.startswith("push 1:") for e in events)
-    assert "grasped" in events
+    _pushed_and_grasped(AT_WALL, Goal(Pose([0.0, 0.0, 0.06], [0.0, 0.0, 0.0, 1.0]), 2, CUBOID), 10.0, 10.0)
