@@ -56,12 +56,14 @@ def test_tilt_correction_turns_the_object_level_and_keeps_its_turn_about_the_ver
 
 
 def test_a_cube_carried_tilted_is_levelled_before_it_is_set_down():
-    """Cube level 1 #2: the cube turns by about 19 degrees in the grasp on the way to the goal. Lowered so, it
-    lands on an edge and falls flat 8 mm from the goal; levelled first (``place_level``), it ends within 1 mm."""
+    """Cube level 1 #2, carried 15 mm above the floor: the cube turns by about 19 degrees in the grasp on the way
+    to the goal. Lowered so, it lands on an edge and falls flat 8 mm from the goal; levelled first
+    (``place_level``), it ends within 1 mm. (Carried 3 mm above the floor, the default, it sets down 1-2 mm
+    from the goal either way.)"""
     from rrc_opt.evaluation.problems import episode_problem
 
     state, goal = episode_problem("cube", 1, 2)
-    opts = EpisodeOptions(duration=4.0, plan=PlanOptions(seed=2))
+    opts = EpisodeOptions(duration=4.0, plan=PlanOptions(seed=2), carry_height=0.015)
     errors = {}
     for level in (True, False):
         res = plan_and_execute(state, goal, options=dataclasses.replace(opts, place_level=level))

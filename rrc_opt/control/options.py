@@ -102,7 +102,11 @@ class EpisodeOptions:
             of modelled planning time; where they fail, they used the whole 1 s budget (17 of 20 cube level-4
             episodes), and the robot stood still for it (README's figures).
         carry_height: a goal on the floor (level 1, and move-to-centre) is planned this much [m] higher; the
-            object is then lowered onto the floor and released (0: plan along the floor).
+            object is then lowered onto the floor and released (0: plan along the floor). A level-1 goal is
+            reached (RRC cost 0.02) within 4 mm of the floor's height at most, so at the default, 3 mm, the
+            carry ends in the goal region, and levelling and lowering the object happen inside it: over 20
+            seeds the cube reached its level-1 goal in a median 1.17 s instead of 2.14 s at 15 mm, +0.12k +-
+            0.08k, the cuboid in 1.40 s instead of 2.44 s, +0.13k +- 0.16k (README's figures).
         place_adjust_time: before an object carried to a goal on the floor is lowered, the tips are adjusted
             horizontally towards the point above the goal for at most this long [s] (0: lowered at once),
             until the pose seen lies within ``place_tolerance`` [m] of it horizontally: what the carry missed
@@ -200,7 +204,7 @@ class EpisodeOptions:
     count_planning_time: bool = True
     centre_radius: float | None = 0.06
     align_tolerance: float | None = 0.05
-    carry_height: float = 0.015
+    carry_height: float = 0.003
     place_adjust_time: float = 1.0
     place_tolerance: float = 0.001
     place_level: bool = True
