@@ -53,7 +53,7 @@ simulated time) on a :class:`~rrc_opt.model.platform.Platform`: the embedded MuJ
    times) and plan again.
 
 Goals on the floor (level 1, and move-to-centre) are planned
-``carry_height`` higher: the object is carried, lowered onto the floor and
+``carry_height`` (``centre_carry_height``) higher: the object is carried, lowered onto the floor and
 released, and the fingers wait clear of it (a new plan starts when the object
 leaves the goal by ``drop_distance``).
 

@@ -101,12 +101,14 @@ class EpisodeOptions:
             options' budget). The default, 0.3 s, is measured: such plans, where they succeed, take 0.15-0.3 s
             of modelled planning time; where they fail, they used the whole 1 s budget (17 of 20 cube level-4
             episodes), and the robot stood still for it (README's figures).
-        carry_height: a goal on the floor (level 1, and move-to-centre) is planned this much [m] higher; the
-            object is then lowered onto the floor and released (0: plan along the floor). A level-1 goal is
-            reached (RRC cost 0.02) within 4 mm of the floor's height at most, so at the default, 3 mm, the
-            carry ends in the goal region, and levelling and lowering the object happen inside it: over 20
-            seeds the cube reached its level-1 goal in a median 1.17 s instead of 2.14 s at 15 mm, +0.12k +-
-            0.08k, the cuboid in 1.40 s instead of 2.44 s, +0.13k +- 0.16k (README's figures).
+        carry_height: the episode's goal on the floor (level 1) is planned this much [m] higher; the object
+            is then lowered onto the floor and released (0: plan along the floor). A level-1 goal is reached
+            (RRC cost 0.02) within 4 mm of the floor's height at most, so at the default, 3 mm, the carry ends
+            in the goal region, and levelling and lowering the object happen inside it: over 20 seeds the cube
+            reached its level-1 goal in a median 1.17 s instead of 2.14 s at 15 mm, +0.12k +- 0.08k, the
+            cuboid in 1.40 s instead of 2.44 s, +0.13k +- 0.16k (README's figures).
+        centre_carry_height: the same for a move-to-centre's goal [m]: a way point, whose cost does not count,
+            carried clear of the floor (at 3 mm, an object turned in the grasp drags a corner over it).
         place_adjust_time: before an object carried to a goal on the floor is lowered, the tips are adjusted
             horizontally towards the point above the goal for at most this long [s] (0: lowered at once),
             until the pose seen lies within ``place_tolerance`` [m] of it horizontally: what the carry missed
@@ -205,6 +207,7 @@ class EpisodeOptions:
     centre_radius: float | None = 0.06
     align_tolerance: float | None = 0.05
     carry_height: float = 0.003
+    centre_carry_height: float = 0.015
     place_adjust_time: float = 1.0
     place_tolerance: float = 0.001
     place_level: bool = True
@@ -251,9 +254,9 @@ class EpisodeOptions:
             control_period=partial(number, strict=True, high=MAX_CONTROL_PERIOD),
             **dict.fromkeys(("duration", "approach_time", "grasp_ramp", "drop_distance", "settle_time"), positive),
             tip_max_shift=partial(optional_number, strict=True),
-            **dict.fromkeys(("approach_clearance", "approach_lift", "tip_period", "carry_height", "tip_max_rotation",
-                             "contact_settle", "direct_tolerance", "place_adjust_time",
-                             "place_tolerance"), number),
+            **dict.fromkeys(("approach_clearance", "approach_lift", "tip_period", "carry_height",
+                             "centre_carry_height", "tip_max_rotation", "contact_settle", "direct_tolerance",
+                             "place_adjust_time", "place_tolerance"), number),
             centre_radius=optional_number, align_tolerance=optional_number,
             direct_budget=partial(optional_number, strict=True),
             tip_gain=fraction, drop_friction_factor=partial(number, strict=True, high=1.0),

@@ -686,15 +686,20 @@ class EpisodeRunner:
                                  "out of reach" if not r.found else "a joint step over 0.2 rad")
         return True, q_ref, held
 
+    def carry_height(self, goal: Goal) -> float:
+        """How high [m] above a goal on the floor the object is carried: ``carry_height`` for the episode's
+        goal, ``centre_carry_height`` for a move-to-centre."""
+        return self.o.carry_height if goal is self.goal else self.o.centre_carry_height
+
     def goal_is_carried(self, goal: Goal) -> bool:
-        return goal.level == 1 and self.o.carry_height > 0.0
+        return goal.level == 1 and self.carry_height(goal) > 0.0
 
     def carried(self, goal: Goal) -> Goal:
-        """The goal to plan to: a goal on the floor (level 1) raised by ``carry_height``, so that the object
-        is carried, not dragged over the floor; other goals unchanged."""
+        """The goal to plan to: a goal on the floor (level 1) raised by :meth:`carry_height`, so that the
+        object is carried, not dragged over the floor; other goals unchanged."""
         if not self.goal_is_carried(goal):
             return goal
-        p = goal.pose.position + [0.0, 0.0, self.o.carry_height]
+        p = goal.pose.position + [0.0, 0.0, self.carry_height(goal)]
         return Goal(Pose(p, goal.pose.orientation), 3, goal.obj)
 
     def place(self, ex: _Executable, height: float, q: Array | None = None, held: Pose | None = None) -> bool:
@@ -959,7 +964,7 @@ class EpisodeRunner:
                         kept, q_held, held = self.hold_adjusting(ex, above, self.o.place_adjust_time,
                                                                  self.o.place_tolerance, horizontal=True,
                                                                  level=self.o.place_level)
-                    if kept and self.place(ex, self.o.carry_height, q_held, held):
+                    if kept and self.place(ex, self.carry_height(target), q_held, held):
                         if centring:
                             self.release_for_next(ex.grasp, q_step)
                             continue
