@@ -82,8 +82,9 @@ class PushOptions:
         angles: directions tried [rad], about the vertical, relative to the line from the object to the target.
         max_pushes: pushes per episode at most (0: none).
         top_offset: [m] where no push at the height of the object's centre passes its checks, an object whose
-            top lies more than twice this above its centre (a standing cuboid) is pushed again this much below
-            its top: there the finger's links pass above the object, and it topples over.
+            top lies more than twice this above that height (a standing cuboid; the cube) is pushed again this
+            much below its top: there the finger's links pass above the object, and a standing cuboid
+            topples over.
         offsets: where no push through the centre passes its checks, pushes through points off it along the
             object's longest horizontal axis are tried, at these fractions of its half length on either side
             (the pushing tip meets a face nearer an end: the object turns as it goes).
@@ -212,8 +213,8 @@ def plan_push(robot: TriFinger, collision: CollisionModel, pose: Pose, q_home: A
         lines.append(np.array([c[0], c[1], top - o.top_offset]))
     # Off the centre along the object's longest horizontal extent (a cuboid lying with an end by the wall).
     extent = np.abs(pose.rotation) * collision.obj.half_size  # (world axis, body axis) extents
-    k = int(np.argmax(np.hypot(extent[0], extent[1])))
-    side = pose.rotation[:2, k] * collision.obj.half_size[k]
+    axis = int(np.argmax(np.hypot(extent[0], extent[1])))
+    side = pose.rotation[:2, axis] * collision.obj.half_size[axis]
     lines += [np.array([c[0] + f * side[0], c[1] + f * side[1], height]) for s in o.offsets for f in (s, -s)]
     for through in lines:
         for _, _, u, d in sorted(candidates, key=lambda x: x[:2]):
