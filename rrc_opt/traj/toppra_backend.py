@@ -175,6 +175,16 @@ def _toppra() -> ModuleType:
     return module
 
 
+def _bound_each_axis(constraint: Any, limit: float, text: str) -> None:
+    """Make ``constraint`` (a TOPPRA LinearConstraint) the bound ``|x_i| <= limit`` on 3 axes, the same at
+    every grid point: ``F = [I; -I]``, ``g = limit`` (6 rows); ``text`` is its line in TOPPRA's printout."""
+    constraint.dof = 3
+    constraint.identical = True
+    constraint._F = np.vstack((np.eye(3), -np.eye(3)))
+    constraint._g = np.full(6, float(limit))
+    constraint._format_string = f"    {text}\n"
+
+
 @lru_cache(maxsize=1)
 def _object_constraint_class() -> type[Any]:
     """The TOPPRA constraint ``|p'(s) u + p''(s) x| <= a_max`` per axis (class built on first use)."""
@@ -192,11 +202,7 @@ def _object_constraint_class() -> type[Any]:
             super().__init__()
             self._dp = position_spline.derivative(1)
             self._ddp = position_spline.derivative(2)
-            self.dof = 3
-            self.identical = True
-            self._F = np.vstack((np.eye(3), -np.eye(3)))
-            self._g = np.full(6, float(a_max))
-            self._format_string = f"    Object acceleration limit: {a_max} m/s^2 per axis\n"
+            _bound_each_axis(self, a_max, f"Object acceleration limit: {a_max} m/s^2 per axis")
 
         def compute_constraint_params(self, path: object, gridpoints: Array) -> ConstraintParams:
             a, b = self._dp(gridpoints), self._ddp(gridpoints)
@@ -222,11 +228,7 @@ def _angular_constraint_class() -> type[Any]:
             super().__init__()
             self._knots = knots
             self._w = _segment_rotations(knots, Qk)
-            self.dof = 3
-            self.identical = True
-            self._F = np.vstack((np.eye(3), -np.eye(3)))
-            self._g = np.full(6, float(alpha_max))
-            self._format_string = f"    Object angular acceleration limit: {alpha_max} rad/s^2 per axis\n"
+            _bound_each_axis(self, alpha_max, f"Object angular acceleration limit: {alpha_max} rad/s^2 per axis")
 
         def compute_constraint_params(self, path: object, gridpoints: Array) -> ConstraintParams:
             a = self._w[_segment_of(self._knots, np.asarray(gridpoints, dtype=float))]
