@@ -345,6 +345,37 @@ def test_an_approach_in_one_move_is_quicker():
     assert np.array_equal(runs[0].plans[-1].grasp.points, runs[1].plans[-1].grasp.points)
 
 
+def test_an_approach_made_while_planning_is_not_made_again(robot, monkeypatch):
+    """Cube level 2 #1: the fingers go over the cube and in to its contacts while the plan is made; pressing on
+    it, the measured tips end more than 2 mm from where the move went, and the approach went up, over and in
+    once more (0.61 s). It goes on from the reference the first move ended at: no second move, the forces
+    ramp up at once, and every active tip is at its contact when they are on."""
+    from rrc_opt.control.runner import EpisodeRunner
+    from rrc_opt.evaluation.problems import episode_problem
+
+    moves = []
+    run_free = EpisodeRunner.run_free
+
+    def recorded(self, path, steps=None):
+        t = self.steps * self.dt
+        out = run_free(self, path, steps)
+        moves.append((t, self.steps * self.dt))
+        return out
+
+    monkeypatch.setattr(EpisodeRunner, "run_free", recorded)
+    state, goal = episode_problem("cube", 2, 1)
+    scene = build_scene("cube")
+    options = EpisodeOptions(duration=3.0, stop_at="grasped", plan=PlanOptions(seed=1))  # the runner's episode
+    res = plan_and_execute(state, goal, options=options, platform=scene)
+    grasped = next(t for t, e in res.events if e == "grasped")
+    assert len(moves) == 1 and moves[0][1] < grasped  # one move, made while planning
+    assert grasped == pytest.approx(moves[0][1] + options.contact_settle + options.grasp_ramp, abs=2e-3)
+    plan = res.plans[-1]
+    tips = robot.fingertip_positions(scene.joint_positions())
+    err = np.linalg.norm(tips - plan.grasp.tip_targets(plan.poses[0]), axis=1)[plan.grasp.active]
+    assert err.max() < 0.004, err
+
+
 def test_an_object_held_in_the_goal_region_is_not_let_go(robot):
     """Cube level 4 #0 is held at its goal from about 10 s. The tips' adjustments of a fraction of a millimetre
     are not followed by the object, and the pose the reference holds it at moves on without it; at 26.45 s it

@@ -211,3 +211,65 @@ def test_the_angular_acceleration_bound_holds_on_1khz_samples(robot):
     peak = np.abs(alpha[~near_waypoint]).max()
     assert peak <= 1.01 * limit and peak >= 0.9 * limit
     assert traj.duration > free.duration
+
+
+# ---------------------------------------------------------------------------- time reversal
+def _solve(robot, Q, P, R, options, H=None, reverse=False):
+    """Path velocities (N + 1,) on the forward path's grid, TOPPRA run forwards or on the reversed path."""
+    from scipy.interpolate import CubicSpline
+
+    from rrc_opt.traj import timing
+    from rrc_opt.traj.toppra_backend import solve_toppra
+
+    length = np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(Q, axis=0), axis=1))))
+    knots = length / length[-1]
+    grid = make_grid(knots, options.grid_points)
+    if reverse:
+        return grid, timing._reversed_toppra(knots, Q, P, R, H, grid, robot, options, None)
+    hold = None if H is None else timing._linear(knots, H)
+    sd, _ = solve_toppra(CubicSpline(knots, Q, bc_type="natural"), knots, Q, CubicSpline(knots, P, bc_type="natural"),
+                         grid, robot, options, hold, None, R)
+    return grid, sd
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_reversed_path_read_backwards_gives_the_forward_profile(robot, seed):
+    """Time reversal leaves every limit as it is (accelerations unchanged, velocities entering by magnitude or
+    quadratically), so the time-optimal profile found on the reversed path, read backwards, is the forward
+    one: joint, torque with holding torques, and object limits binding."""
+    rng = np.random.default_rng(seed)
+    Q, P, R = make_path(robot, rng, 12, amp=0.2)
+    H = rng.uniform(-0.05, 0.05, (len(Q), 9))
+    options = TimingOptions(torque_margin=0.2, object_acceleration_limit=0.5)
+    grid, forward = _solve(robot, Q, P, R, options, H)
+    _, backward = _solve(robot, Q, P, R, options, H, reverse=True)
+    assert forward is not None and backward is not None
+    duration = [np.sum(2.0 * np.diff(grid) / (sd[1:] + sd[:-1])) for sd in (forward, backward)]
+    assert duration[1] == pytest.approx(duration[0], rel=2e-3)
+    inner = slice(5, -5)  # away from the rest-to-rest ends, where sd is near 0
+    np.testing.assert_allclose(backward[inner], forward[inner], rtol=0.05, atol=1e-3)  # the grid's one-sided rows
+
+
+def test_a_leg_toppra_calls_uncontrollable_forwards_is_timed_backwards(robot):
+    """One finger's move with its middle joint's static torque at 0.32 N m (its bound 0.346 N m): TOPPRA's
+    passes call the path uncontrollable forwards and solve it backwards (as traced in an episode's
+    approach); the timing is found, and on 1 kHz samples it keeps every limit and starts and ends at rest."""
+    from rrc_opt.control.options import FREE_MOTION as options
+    from rrc_opt.control.options import EpisodeOptions
+
+    Q = np.array([[0.403, 0.348, -1.762, 0.131, 1.519, -1.718, 0.776, 0.582, -1.155],
+                  [0.403, 0.348, -1.762, 0.117, 1.388, -1.572, 0.776, 0.582, -1.155]])
+    P = np.tile([0.0, 0.0, 0.0325], (2, 1))
+    R = np.tile([0.0, 0.0, 0.0, 1.0], (2, 1))
+    assert _solve(robot, Q, P, R, options)[1] is None  # forwards alone
+    res = time_parametrize(Q, P, R, robot, options)
+    assert res.found, res.reason
+    S = res.trajectory.sample()
+    np.testing.assert_allclose(S["q"][[0, -1]], Q, atol=1e-9)
+    np.testing.assert_allclose(S["dq"][[0, -1]], 0.0, atol=1e-9)
+    assert np.abs(S["dq"]).max() <= 1.01 * options.velocity_limit
+    assert np.abs(S["ddq"]).max() <= 1.01 * options.acceleration_limit
+    static = np.abs([robot.gravity_torques(q) for q in S["q"]]).max(axis=0)
+    bound = np.maximum(TAU_MAX - options.torque_margin, static + 0.005)
+    assert np.all(np.abs(torques(robot, S)).max(axis=0) <= 1.01 * bound)
+    assert res.trajectory.duration < EpisodeOptions().approach_time  # the fixed move it would be instead

@@ -208,6 +208,10 @@ class EpisodeRunner:
         # The state the next plan is made from, taken as the forces went off at a release, and how long the
         # release took [s] (plan_during_release); None: the next plan starts from the state it finds.
         self.ahead: tuple[State, float] | None = None
+        # The grasp a move made while planning went all the way towards, what to_pre_grasp returned for it (the
+        # tips at the contacts, the pre-grasp points, the joint reference the move ended at) and the step it
+        # ended on: the approach to that grasp goes on from that reference.
+        self.approached: tuple[Grasp, tuple[Array, Array, Array], int] | None = None
         # The collision pairs an approach may touch: those with the floor.
         self._floor_pairs = frozenset(frozenset(p) for p in planner.collision.pairs if "floor" in p)
 
@@ -431,9 +435,12 @@ class EpisodeRunner:
                     self.wait_for_plan(q, lead)
                 on = plan.grasp is first and not self.rejected(plan, direct)
                 t = self.steps
-                q = self.to_pre_grasp(first, state.object_pose, None if on else
-                                      max(1, int(round((wait - lead) / self.dt))),
-                                      into=first.q if on and self.o.approach_in_one else None)[2]
+                moved = self.to_pre_grasp(first, state.object_pose, None if on else
+                                          max(1, int(round((wait - lead) / self.dt))),
+                                          into=first.q if on and self.o.approach_in_one else None)
+                q = moved[2]
+                if on:
+                    self.approached = (first, moved, self.steps)
                 wait -= lead + (self.steps - t) * self.dt
             if wait >= 0.5 * self.dt:  # a wait shorter than half a step rounds to none
                 self.wait_for_plan(q, wait)
@@ -458,7 +465,13 @@ class EpisodeRunner:
         q = self.sim.joint_positions().copy()
         act = grasp.active
         q1 = np.where(np.repeat(act, 3), ex.grasp_q, q)
-        tips, pre, at = self.to_pre_grasp(grasp, pose, into=ex.grasp_q if self.o.approach_in_one else None)
+        done, self.approached = self.approached, None
+        if done is not None and done[0] is grasp and done[2] == self.steps:
+            # Moved there while the plan was made: on from the reference that move ended at (the measured tips
+            # may lag it by more than _AT_PRE_GRASP, pressing on the object, or held back by it).
+            tips, pre, at = done[1]
+        else:
+            tips, pre, at = self.to_pre_grasp(grasp, pose, into=ex.grasp_q if self.o.approach_in_one else None)
         end, inner = self.in_leg(grasp, tips, pre, at, q1)
         if np.max(np.linalg.norm(self.robot.fingertip_positions(at)[act] - inner[act], axis=1)) > _AT_PRE_GRASP:
             self.free_move([at, end], self.o.approach_time)

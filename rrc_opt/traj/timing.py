@@ -308,12 +308,40 @@ def time_parametrize(joints: ArrayLike, positions: ArrayLike, quaternions: Array
         grid = make_grid(knots, opts.grid_points)
         sd, reason = solve_toppra(q_spline, knots, Qk, p_spline, grid, robot, opts, hold, wrench, Rk)
         if sd is None:
+            sd = _reversed_toppra(knots, Qk, Pk, Rk, None if H is None else H[keep], grid, robot, opts, wrench)
+        if sd is None:
             return done(None, "toppra_failed", reason)
         traj = Trajectory(q_spline, p_spline, knots, Rk, s_all, grid=grid, sd=sd)
     if excess > JOINT_LIMIT_TOLERANCE:
         logger.info("the joint spline leaves the joint limits by %.3g rad", excess)
         return done(traj, "spline_outside_joint_limits", f"the joint spline leaves the limits by {excess:.3g} rad")
     return done(traj, "ok")
+
+
+def _reversed_toppra(knots: Array, Qk: Array, Pk: Array, Rk: Array, Hk: Array | None, grid: Array,
+                     robot: RobotDynamics, opts: TimingOptions, wrench: WrenchLimits | None) -> Array | None:
+    """TOPPRA's path velocities on ``grid`` (N + 1,) found on the reversed path, for a path on which it failed.
+
+    Every limit is invariant under time reversal: joint and object accelerations are unchanged, velocities
+    change sign and enter the velocity bounds by their magnitude and the inverse dynamics (Coriolis and
+    centrifugal terms, no friction) and the object's ``omega x I omega`` quadratically. So the reversed
+    path's time-optimal profile, read backwards (``sd(s) = sd_rev(1 - s)``), is the forward path's; the
+    natural splines through the reversed waypoints at ``1 - knots`` are the forward ones mirrored. TOPPRA's
+    backward-forward passes are not symmetric numerically: with one joint's static torque near its bound,
+    it may call one direction uncontrollable and solve the other. None when it fails both ways."""
+    knots_r = 1.0 - knots[::-1]
+    knots_r[0], knots_r[-1] = 0.0, 1.0
+    Qr, Pr = Qk[::-1].copy(), Pk[::-1].copy()
+    hold_r = None if Hk is None else _linear(knots_r, Hk[::-1].copy())
+    sd, reason = solve_toppra(CubicSpline(knots_r, Qr, bc_type="natural"), knots_r, Qr,
+                              CubicSpline(knots_r, Pr, bc_type="natural"), 1.0 - grid[::-1], robot, opts, hold_r,
+                              wrench, Rk[::-1].copy())
+    if sd is None:
+        logger.debug("TOPPRA on the reversed path failed too: %s", reason)
+        return None
+    logger.debug("TOPPRA solved the reversed path")
+    out: Array = sd[::-1].copy()
+    return out
 
 
 def _linear(knots: Array, values: Array) -> Callable[[Array], Array]:
