@@ -250,20 +250,29 @@ def test_the_reversed_path_read_backwards_gives_the_forward_profile(robot, seed)
     np.testing.assert_allclose(backward[inner], forward[inner], rtol=0.05, atol=1e-3)  # the grid's one-sided rows
 
 
-def test_a_leg_toppra_calls_uncontrollable_forwards_is_timed_backwards(robot):
-    """One finger's move with its middle joint's static torque at 0.32 N m (its bound 0.346 N m): TOPPRA's
-    passes call the path uncontrollable forwards and solve it backwards (as traced in an episode's
-    approach); the timing is found, and on 1 kHz samples it keeps every limit and starts and ends at rest."""
+# Two free moves of one finger, as traced in episodes (an approach, a release).
+_STRETCHED = np.array([[0.403, 0.348, -1.762, 0.131, 1.519, -1.718, 0.776, 0.582, -1.155],
+                       [0.403, 0.348, -1.762, 0.117, 1.388, -1.572, 0.776, 0.582, -1.155]])
+_RELEASE = np.array([[0.503, 0.31, -1.145, 0.01, 0.386, -1.461, 0.793, 0.927, -0.839],
+                     [0.616, 0.494, -1.634, 0.012, 0.495, -1.856, 0.959, 1.257, -1.321]])
+
+
+@pytest.mark.parametrize("Q, backwards, grid", [(_STRETCHED, True, 200), (_RELEASE, False, 100)])
+def test_a_leg_toppra_calls_uncontrollable_is_timed_backwards_or_on_a_coarser_grid(robot, Q, backwards, grid):
+    """Legs TOPPRA calls uncontrollable forwards on its 200-point grid: one with a joint's static torque at 0.32
+    N m (its bound 0.346 N m) solves backwards; one far from every bound solves neither way at 200 points
+    (its LPs' three-point rows nearly parallel) and solves at 100. Either way the timing is found, and on
+    1 kHz samples it keeps every limit and starts and ends at rest."""
     from rrc_opt.control.options import FREE_MOTION as options
     from rrc_opt.control.options import EpisodeOptions
 
-    Q = np.array([[0.403, 0.348, -1.762, 0.131, 1.519, -1.718, 0.776, 0.582, -1.155],
-                  [0.403, 0.348, -1.762, 0.117, 1.388, -1.572, 0.776, 0.582, -1.155]])
     P = np.tile([0.0, 0.0, 0.0325], (2, 1))
     R = np.tile([0.0, 0.0, 0.0, 1.0], (2, 1))
-    assert _solve(robot, Q, P, R, options)[1] is None  # forwards alone
+    assert _solve(robot, Q, P, R, options)[1] is None  # forwards on the full grid
+    assert (_solve(robot, Q, P, R, options, reverse=True)[1] is not None) == backwards
     res = time_parametrize(Q, P, R, robot, options)
     assert res.found, res.reason
+    assert len(res.trajectory.grid) == grid  # make_grid of about that many points
     S = res.trajectory.sample()
     np.testing.assert_allclose(S["q"][[0, -1]], Q, atol=1e-9)
     np.testing.assert_allclose(S["dq"][[0, -1]], 0.0, atol=1e-9)

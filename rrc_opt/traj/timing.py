@@ -309,6 +309,16 @@ def time_parametrize(joints: ArrayLike, positions: ArrayLike, quaternions: Array
         sd, reason = solve_toppra(q_spline, knots, Qk, p_spline, grid, robot, opts, hold, wrench, Rk)
         if sd is None:
             sd = _reversed_toppra(knots, Qk, Pk, Rk, None if H is None else H[keep], grid, robot, opts, wrench)
+        for points in (opts.grid_points // 2, opts.grid_points // 4):
+            if sd is not None or points < 2:
+                break
+            # TOPPRA's two-dimensional LPs (seidel) meet nearly parallel rows on a fine grid, the three-point
+            # rows of a stage nearly those of its start: a path it calls uncontrollable at 200 points may
+            # solve at 100 (the three-point rows keep the limits between the grid points either way).
+            grid = make_grid(knots, points)
+            sd, _ = solve_toppra(q_spline, knots, Qk, p_spline, grid, robot, opts, hold, wrench, Rk)
+            if sd is not None:
+                logger.debug("TOPPRA solved the path on a grid of %d points", len(grid))
         if sd is None:
             return done(None, "toppra_failed", reason)
         traj = Trajectory(q_spline, p_spline, knots, Rk, s_all, grid=grid, sd=sd)
