@@ -78,7 +78,9 @@ class PushOptions:
         step: IK and collision checks every this much [m] along the push.
         max_joint_step: largest change [rad] of any joint between two checks (a jump between IK branches).
         side_distance: the least push [m] (see the module docstring).
-        speed: the tip's speed along the push [m/s].
+        speed: the tip's speed along the push [m/s]. The default is measured: against 0.05, the 7 of the
+            cuboid's 80 episodes at levels 1-4 (20 seeds each) that push gain 0.08-3.5k each, the rest and the
+            cube's repeat to the bit; starts anywhere gave the same share within 0.05 of the goal (README).
         angles: directions tried [rad], about the vertical, relative to the line from the object to the target.
         max_pushes: pushes per episode at most (0: none).
         top_offset: [m] where no push at the height of the object's centre passes its checks, an object whose
@@ -97,7 +99,7 @@ class PushOptions:
     lift: float = 0.04
     step: float = 0.005
     max_joint_step: float = 0.3
-    speed: float = 0.05
+    speed: float = 0.1
     side_distance: float = 0.03
     angles: tuple[float, ...] = (0.0, 0.35, -0.35, 0.7, -0.7, 1.05, -1.05, 1.4, -1.4, 1.75, -1.75)
     max_pushes: int = 4
