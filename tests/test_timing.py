@@ -64,7 +64,7 @@ def test_literal_types_list_every_value():
     assert typing.get_args(Profile) == PROFILES == ("time_optimal", "smooth")
     assert set(typing.get_args(TimingStatus)) == {"ok", "spline_outside_joint_limits", "toppra_failed", "smooth_failed"}
     assert [f for f in TimingResult.__dataclass_fields__] == [
-        "trajectory", "found", "status", "solve_time", "fixed_rate_duration", "reason"]
+        "trajectory", "found", "status", "solve_time", "fixed_rate_duration", "reason", "grid_points"]
 
 
 def test_torque_bound():

@@ -38,6 +38,7 @@ def test_timed_path_at_1khz(robot, opt, n, amp, seed):
     res = time_parametrize(Q, P, R, robot, options)
     assert res.found and res.status == "ok" and res.solve_time > 0.0
     traj = res.trajectory
+    assert res.grid_points == len(traj.grid)  # one attempt
     S = traj.sample()
     t, q, dq, ddq = S["t"], S["q"], S["dq"], S["ddq"]
     m = len(t)
@@ -273,6 +274,7 @@ def test_a_leg_toppra_calls_uncontrollable_is_timed_backwards_or_on_a_coarser_gr
     res = time_parametrize(Q, P, R, robot, options)
     assert res.found, res.reason
     assert len(res.trajectory.grid) == grid  # make_grid of about that many points
+    assert res.grid_points == 2 * 200 + (0 if backwards else grid)  # every attempt's points, to be charged
     S = res.trajectory.sample()
     np.testing.assert_allclose(S["q"][[0, -1]], Q, atol=1e-9)
     np.testing.assert_allclose(S["dq"][[0, -1]], 0.0, atol=1e-9)

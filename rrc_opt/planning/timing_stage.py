@@ -126,7 +126,9 @@ def holding_torques(robot: TriFinger, grasp: Grasp, P: Array, Q: Array, J: Array
 
 
 def _grid_points(res: TimingResult, timing: TimingOptions) -> int:
-    """Grid points of a timing run: the TOPPRA grid's, or the profile's samples."""
+    """Grid points of a timing run: those TOPPRA solved over all its attempts, or the profile's samples."""
+    if res.grid_points:
+        return res.grid_points
     traj = res.trajectory
     grid = getattr(traj, "grid", None) if traj is not None else None
     return int(len(grid)) if grid is not None and len(grid) else int(timing.grid_points)

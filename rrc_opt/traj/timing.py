@@ -203,6 +203,8 @@ class TimingResult:
             fixed rate within the same velocity and acceleration limits
             (:func:`fixed_rate_duration`), the baseline TOPPRA is compared with.
         reason: what went wrong, in words ("" when ``found``).
+        grid_points: TOPPRA grid points solved over every attempt of the call (the reversed path's and the
+            coarser grids' too, where the first attempt failed); 0 for the smooth profile.
     """
 
     trajectory: Trajectory | None
@@ -211,6 +213,7 @@ class TimingResult:
     solve_time: float
     fixed_rate_duration: float
     reason: str = ""
+    grid_points: int = 0
 
 
 @dataclass(frozen=True, eq=False)
@@ -293,10 +296,12 @@ def time_parametrize(joints: ArrayLike, positions: ArrayLike, quaternions: Array
     p_spline = CubicSpline(knots, Pk, bc_type="natural")
     hold = None if H is None else _linear(knots, H[keep])
 
+    solved = 0  # TOPPRA grid points over every attempt
+
     def done(traj: Trajectory | None, status: TimingStatus, reason: str = "") -> TimingResult:
         dt = time.perf_counter() - t0
         logger.debug("time_parametrize: n=%d, status=%s, %.2f ms", n, status, 1e3 * dt)
-        return TimingResult(traj, status == "ok", status, dt, fixed_rate, reason)
+        return TimingResult(traj, status == "ok", status, dt, fixed_rate, reason, solved)
 
     excess = _limit_excess(q_spline, knots, robot.lower, robot.upper)
     if opts.profile == "smooth":
@@ -307,8 +312,10 @@ def time_parametrize(joints: ArrayLike, positions: ArrayLike, quaternions: Array
     else:
         grid = make_grid(knots, opts.grid_points)
         sd, reason = solve_toppra(q_spline, knots, Qk, p_spline, grid, robot, opts, hold, wrench, Rk)
+        solved = len(grid)
         if sd is None:
             sd = _reversed_toppra(knots, Qk, Pk, Rk, None if H is None else H[keep], grid, robot, opts, wrench)
+            solved += len(grid)
         for points in (opts.grid_points // 2, opts.grid_points // 4):
             if sd is not None or points < 2:
                 break
@@ -317,6 +324,7 @@ def time_parametrize(joints: ArrayLike, positions: ArrayLike, quaternions: Array
             # solve at 100 (the three-point rows keep the limits between the grid points either way).
             grid = make_grid(knots, points)
             sd, _ = solve_toppra(q_spline, knots, Qk, p_spline, grid, robot, opts, hold, wrench, Rk)
+            solved += len(grid)
             if sd is not None:
                 logger.debug("TOPPRA solved the path on a grid of %d points", len(grid))
         if sd is None:
